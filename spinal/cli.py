@@ -1,0 +1,61 @@
+"""The ``spinal`` command line: one subcommand per stage plus the whole chain.
+
+Bad input (an :class:`~spinal.errors.InputError`, or any ``ValueError`` /
+``OSError`` raised while reading it) prints one line to stderr and exits with
+status 2, without a traceback; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Subcommand modules in spinal/commands, in the order the help lists them.
+COMMAND_MODULES = ("subject", "reconstruct", "calibrate", "nodes", "equilibrium", "structural",
+                   "run", "review", "study", "digitise")
+
+EXIT_BAD_INPUT = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand that is installed."""
+    parser = argparse.ArgumentParser(
+        prog="spinal",
+        description="Stereo X-ray photogrammetry to a static model of the thoraco-lumbar spine. "
+                    "Units: mm, N, N mm, radians (degrees only in options ending _deg).")
+    parser.add_argument("--debug", action="store_true", help="show the Python traceback on error")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(f"spinal.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"spinal.commands.{name}":
+                continue  # this subcommand is not part of the installed build
+            raise
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_BAD_INPUT
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, OSError) as exc:
+        if args.debug:
+            raise
+        message = str(exc) or type(exc).__name__
+        print(f"spinal {args.command}: error: {message}".replace("\n", " "), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print(f"spinal {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

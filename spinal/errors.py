@@ -1,0 +1,37 @@
+"""One error type for bad input, formatted as one line that names where the problem is."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class InputError(ValueError):
+    """A caller's input file or option is wrong.
+
+    The message is one line: ``FILE: row R (line L), column 'C': expected E, found F``.
+    ``row`` counts data rows from 1 (the header is not a row); ``line`` is the
+    physical line in the file, so an editor can jump to it. ``key`` replaces
+    ``column`` for TOML files and options.
+    """
+
+    def __init__(self, path: str | Path | None, message: str, *, row: int | None = None,
+                 line: int | None = None, column: str | None = None, key: str | None = None,
+                 expected: str | None = None, found: object = None):
+        self.path = None if path is None else str(path)
+        self.row, self.line, self.column, self.key = row, line, column, key
+        self.expected, self.found = expected, found
+        parts = []
+        if row is not None:
+            parts.append(f"row {row}" + (f" (line {line})" if line is not None else ""))
+        elif line is not None:
+            parts.append(f"line {line}")
+        if column is not None:
+            parts.append(f"column '{column}'")
+        if key is not None:
+            parts.append(f"key '{key}'")
+        where = ", ".join(parts)
+        text = message
+        if expected is not None:
+            text += f": expected {expected}, found {found!r}" if found is not None else f": expected {expected}"
+        head = self.path or "input"
+        super().__init__(f"{head}: {where + ': ' if where else ''}{text}".replace("\n", " "))

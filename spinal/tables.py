@@ -1,0 +1,164 @@
+"""Validated CSV reading: every reader in spinal goes through :func:`read_table`.
+
+A table file is UTF-8 CSV with one header line. Lines starting with ``#`` are
+comments (documentation of the columns and their sources) and are skipped, but
+line numbers in error messages count them, so they point at the real line.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import pandas as pd
+
+from spinal.errors import InputError
+
+
+@dataclass(frozen=True)
+class Column:
+    """Schema of one column.
+
+    kind : 'str', 'float', 'int' or 'bool'
+    minimum : smallest allowed value (numbers), or None
+    strict : the minimum itself is not allowed (value > minimum)
+    optional : the column may be absent from the header
+    empty_ok : a cell may be empty (read as '' for str, NaN for float)
+    choices : allowed values for a 'str' column
+    """
+
+    name: str
+    kind: str = "float"
+    minimum: float | None = None
+    strict: bool = False
+    optional: bool = False
+    empty_ok: bool = False
+    choices: tuple[str, ...] | None = None
+
+
+_BOOL = {"true": True, "false": False, "1": True, "0": False, "yes": True, "no": False}
+
+
+def read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """Header and data rows of a CSV file with their physical line numbers."""
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    rows = []
+    header: list[str] | None = None
+    for line_no, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        cells = next(csv.reader([line]))
+        cells = [c.strip() for c in cells]
+        if header is None:
+            header = cells
+        else:
+            rows.append((line_no, cells))
+    if header is None:
+        raise InputError(path, "no header line", expected="a CSV header")
+    return header, rows
+
+
+def _convert(path: Path, row: int, line: int, col: Column, cell: str):
+    where = dict(row=row, line=line, column=col.name)
+    if cell == "":
+        if col.empty_ok:
+            return "" if col.kind == "str" else math.nan
+        raise InputError(path, "empty cell", expected=f"a {col.kind} value", found="", **where)
+    if col.kind == "str":
+        if col.choices is not None and cell not in col.choices:
+            raise InputError(path, "unknown value", expected="one of " + ", ".join(col.choices), found=cell, **where)
+        return cell
+    if col.kind == "bool":
+        if cell.lower() not in _BOOL:
+            raise InputError(path, "not a boolean", expected="true or false", found=cell, **where)
+        return _BOOL[cell.lower()]
+    try:
+        value = int(cell) if col.kind == "int" else float(cell)
+    except ValueError:
+        raise InputError(path, "not a number", expected=f"a {col.kind}", found=cell, **where) from None
+    if not math.isfinite(value):
+        raise InputError(path, "not finite", expected="a finite number", found=cell, **where)
+    if col.minimum is not None and (value < col.minimum or (col.strict and value == col.minimum)):
+        bound = f"> {col.minimum:g}" if col.strict else f">= {col.minimum:g}"
+        raise InputError(path, "out of range", expected=f"a value {bound}", found=cell, **where)
+    return value
+
+
+def check_header(path: Path, header: Sequence[str], columns: Sequence[Column], allow_extra: bool = False) -> None:
+    """Raise InputError for a missing, unknown or repeated column."""
+    known = {c.name for c in columns}
+    seen = set()
+    for name in header:
+        if name in seen:
+            raise InputError(path, "column given twice", line=1, column=name)
+        seen.add(name)
+        if name not in known and not allow_extra:
+            raise InputError(path, "unknown column", column=name,
+                             expected="one of " + ", ".join(c.name for c in columns), found=name)
+    for c in columns:
+        if not c.optional and c.name not in seen:
+            raise InputError(path, "missing column", column=c.name,
+                             expected="header with " + ", ".join(x.name for x in columns if not x.optional))
+
+
+def read_table(path: str | Path, columns: Sequence[Column], *, key: Sequence[str] = (),
+               allow_extra: bool = False, min_rows: int = 1) -> pd.DataFrame:
+    """Read and validate a CSV table.
+
+    Parameters
+    ----------
+    path : file to read
+    columns : the schema; absent optional columns are not added
+    key : columns whose combined values must be unique
+    allow_extra : keep unknown columns (as strings) instead of failing
+    min_rows : fewest data rows accepted
+
+    Returns
+    -------
+    DataFrame with one row per data row, typed per the schema, and an extra
+    attribute ``df.attrs['lines']`` (list of physical line numbers) so later
+    checks can still name the line of a row.
+    """
+    path = Path(path)
+    header, rows = read_rows(path)
+    check_header(path, header, columns, allow_extra)
+    spec = {c.name: c for c in columns}
+    records = []
+    for row_no, (line, cells) in enumerate(rows, start=1):
+        if len(cells) != len(header):
+            raise InputError(path, "wrong number of cells", row=row_no, line=line,
+                             expected=f"{len(header)} cells", found=len(cells))
+        rec = {}
+        for name, cell in zip(header, cells):
+            rec[name] = _convert(path, row_no, line, spec[name], cell) if name in spec else cell
+        records.append(rec)
+    if len(records) < min_rows:
+        raise InputError(path, "too few data rows", expected=f"at least {min_rows}", found=len(records))
+    frame = pd.DataFrame.from_records(records, columns=list(header))
+    if key:
+        dup = frame.duplicated(subset=list(key), keep="first")
+        if dup.any():
+            i = int(dup.to_numpy().nonzero()[0][0])
+            value = ", ".join(str(frame.iloc[i][k]) for k in key)
+            raise InputError(path, "duplicate id", row=i + 1, line=rows[i][0], column=",".join(key),
+                             expected="unique values", found=value)
+    frame.attrs["path"] = str(path)
+    frame.attrs["lines"] = [line for line, _ in rows]
+    return frame
+
+
+def row_error(frame: pd.DataFrame, index: int, column: str, message: str, *, expected: str | None = None,
+              found: object = None) -> InputError:
+    """An InputError for positional row ``index`` of a frame read by :func:`read_table`."""
+    lines = frame.attrs.get("lines")
+    return InputError(frame.attrs.get("path"), message, row=index + 1,
+                      line=None if lines is None else lines[index], column=column,
+                      expected=expected, found=found)
