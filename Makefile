@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 	touch $(STAMP)
 
 run: $(STAMP)
-	$(BIN)/spinal run sample_data/boy11/run.toml --out out/run
+	$(BIN)/spinal subject sample_data/boy11
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests

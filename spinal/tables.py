@@ -42,8 +42,8 @@ class Column:
 _BOOL = {"true": True, "false": False, "1": True, "0": False, "yes": True, "no": False}
 
 
-def read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """Header and data rows of a CSV file with their physical line numbers."""
+def read_rows(path: Path) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
+    """Header, its line number, and data rows of a CSV file with their physical line numbers."""
     if not path.is_file():
         raise InputError(path, "file not found")
     try:
@@ -52,18 +52,19 @@ def read_rows(path: Path) -> tuple[list[str], list[tuple[int, list[str]]]]:
         raise InputError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     rows = []
     header: list[str] | None = None
+    header_line = 0
     for line_no, line in enumerate(text.splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         cells = next(csv.reader([line]))
         cells = [c.strip() for c in cells]
         if header is None:
-            header = cells
+            header, header_line = cells, line_no
         else:
             rows.append((line_no, cells))
     if header is None:
         raise InputError(path, "no header line", expected="a CSV header")
-    return header, rows
+    return header, header_line, rows
 
 
 def _convert(path: Path, row: int, line: int, col: Column, cell: str):
@@ -92,20 +93,21 @@ def _convert(path: Path, row: int, line: int, col: Column, cell: str):
     return value
 
 
-def check_header(path: Path, header: Sequence[str], columns: Sequence[Column], allow_extra: bool = False) -> None:
-    """Raise InputError for a missing, unknown or repeated column."""
+def check_header(path: Path, header: Sequence[str], columns: Sequence[Column], allow_extra: bool = False,
+                 line: int | None = None) -> None:
+    """Raise InputError for a missing, unknown or repeated column (``line``: the header's line number)."""
     known = {c.name for c in columns}
     seen = set()
     for name in header:
         if name in seen:
-            raise InputError(path, "column given twice", line=1, column=name)
+            raise InputError(path, "column given twice", line=line, column=name)
         seen.add(name)
         if name not in known and not allow_extra:
-            raise InputError(path, "unknown column", column=name,
+            raise InputError(path, "unknown column", line=line, column=name,
                              expected="one of " + ", ".join(c.name for c in columns), found=name)
     for c in columns:
         if not c.optional and c.name not in seen:
-            raise InputError(path, "missing column", column=c.name,
+            raise InputError(path, "missing column", line=line, column=c.name,
                              expected="header with " + ", ".join(x.name for x in columns if not x.optional))
 
 
@@ -128,8 +130,8 @@ def read_table(path: str | Path, columns: Sequence[Column], *, key: Sequence[str
     checks can still name the line of a row.
     """
     path = Path(path)
-    header, rows = read_rows(path)
-    check_header(path, header, columns, allow_extra)
+    header, header_line, rows = read_rows(path)
+    check_header(path, header, columns, allow_extra, header_line)
     spec = {c.name: c for c in columns}
     records = []
     for row_no, (line, cells) in enumerate(rows, start=1):

@@ -1,0 +1,331 @@
+"""Load and validate a subject folder (schema: docs/subject_schema.md).
+
+Every check fails with one :class:`~spinal.errors.InputError` line naming the
+file, the row (and physical line) and the column, what was expected and what
+was found. The checks, in order: the descriptor TOML; each table's columns,
+types, ranges and unique ids; the cross-references (bodies, landmarks,
+strands); the anatomy of the model (strand ends on two bodies, element ends on
+the right vertebrae); the thick-beam constants K1..K6 (one set of E, G, A, I,
+J, L behind them, with L equal to the endplate distance).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from solve.disc_constants import thick_beam_properties
+from spinal.errors import InputError
+from spinal.tables import Column, read_table, row_error
+
+GROUND = ("sacrum", "pelvis")
+MUSCLE_GROUPS = ("multifidus", "semispinalis", "spinalis", "longissimus", "iliocostalis_thoracis",
+                 "iliocostalis_lumborum", "quadratus_lumborum", "internal_oblique")
+VERTEBRAE = tuple(f"T{i}" for i in range(1, 13)) + tuple(f"L{i}" for i in range(1, 6))
+REQUIRED_BODIES = ("head",) + VERTEBRAE + GROUND
+ELEMENTS = ("SP", "TP_L", "TP_R", "AF_L", "AF_R", "RT_L", "RT_R")
+DISC_K = ("K1_N_per_mm", "K2_Nmm_per_rad", "K3_N_per_mm", "K4_N", "K5_Nmm_per_rad", "K6_Nmm_per_rad")
+DISC_CONSISTENCY_TOL = 1e-3      # relative error allowed in K5 + K6 = K4 L
+DISC_LENGTH_TOL = 1e-3           # relative difference between 2 K4/K3 and the endplate distance
+
+BODY_COLUMNS = [Column("body", "str"), Column("kind", "str", choices=("head", "vertebra", "sacrum", "pelvis")),
+                Column("inferior", "str", empty_ok=True)] + [
+    Column(c) for c in ("X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz")] + [
+    Column("height_mm", minimum=0.0), Column("weight_N", minimum=0.0),
+    Column("com_x_mm"), Column("com_y_mm"), Column("com_z_mm")]
+LANDMARK_COLUMNS = [Column("landmark", "str"), Column("body", "str"),
+                    Column("x_mm"), Column("y_mm"), Column("z_mm")]
+MUSCLE_COLUMNS = [Column("strand", "str"), Column("group", "str", choices=MUSCLE_GROUPS),
+                  Column("side", "str", choices=("L", "R")), Column("origin", "str", empty_ok=True),
+                  Column("insertion", "str", empty_ok=True), Column("weight", minimum=0.0),
+                  Column("dir_x", empty_ok=True), Column("dir_y", empty_ok=True), Column("dir_z", empty_ok=True),
+                  Column("pcsa_mm2", minimum=0.0, strict=True)]
+COUPLING_COLUMNS = [Column("coupling", "str"), Column("kind", "str", choices=("equal_totals", "band", "equal")),
+                    Column("members", "str"), Column("others", "str", empty_ok=True),
+                    Column("low", empty_ok=True, minimum=0.0), Column("high", empty_ok=True, minimum=0.0)]
+ELEMENT_COLUMNS = [Column("level", "str"), Column("element", "str", choices=ELEMENTS),
+                   Column("kind", "str", choices=("SP", "TP", "AF", "RT")), Column("superior_landmark", "str"),
+                   Column("inferior_landmark", "str"), Column("stiffness_N_per_mm", minimum=0.0, strict=True),
+                   Column("takes_compression", "bool")]
+DISC_COLUMNS = [Column("level", "str"), Column("superior_landmark", "str"), Column("inferior_landmark", "str")] + [
+    Column(k, minimum=0.0, strict=True) for k in DISC_K[:5]] + [Column(DISC_K[5])]
+FILE_KEYS = ("bodies", "landmarks", "muscles", "couplings", "elements", "discs")
+SUBJECT_KEYS = {"name": str, "age_years": (int, float), "body_weight_N": (int, float),
+                "spine_length_mm": (int, float), "sacral_slope_deg": (int, float), "size_factor": (int, float)}
+
+
+@dataclass(frozen=True)
+class Subject:
+    """A validated subject model: the descriptor and one DataFrame per table (schema in docs/)."""
+
+    path: Path
+    name: str
+    body_weight_N: float
+    spine_length_mm: float
+    bodies: pd.DataFrame
+    landmarks: pd.DataFrame
+    muscles: pd.DataFrame
+    couplings: pd.DataFrame
+    elements: pd.DataFrame
+    discs: pd.DataFrame
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def levels(self) -> list[str]:
+        """Level names T1/T2 .. L5/S1, superior to inferior."""
+        return list(self.discs["level"])
+
+
+# --------------------------------------------------------------------------- descriptor
+def read_descriptor(path: Path) -> dict:
+    """Parse and check subject.toml; returns the whole document."""
+    if not path.is_file():
+        raise InputError(path, "file not found (a subject folder holds subject.toml)")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, f"not valid TOML ({exc})") from None
+    for section in doc:
+        if section not in ("subject", "files", "sources"):
+            raise InputError(path, "unknown section", key=section, expected="subject, files, sources")
+    subject = doc.get("subject", {})
+    for key, value in subject.items():
+        if key not in SUBJECT_KEYS:
+            raise InputError(path, "unknown key", key=f"subject.{key}", expected=", ".join(SUBJECT_KEYS))
+        if not isinstance(value, SUBJECT_KEYS[key]) or isinstance(value, bool):
+            raise InputError(path, "wrong type", key=f"subject.{key}", expected="a number" if key != "name"
+                             else "a string", found=value)
+    for key in ("name", "body_weight_N", "spine_length_mm"):
+        if key not in subject:
+            raise InputError(path, "missing key", key=f"subject.{key}")
+    if subject["body_weight_N"] <= 0 or subject["spine_length_mm"] <= 0:
+        bad = "body_weight_N" if subject["body_weight_N"] <= 0 else "spine_length_mm"
+        raise InputError(path, "out of range", key=f"subject.{bad}", expected="a value > 0", found=subject[bad])
+    files = doc.get("files", {})
+    for key in files:
+        if key not in FILE_KEYS:
+            raise InputError(path, "unknown key", key=f"files.{key}", expected=", ".join(FILE_KEYS))
+    return doc
+
+
+# --------------------------------------------------------------------------- per-table checks
+def check_bodies(bodies: pd.DataFrame) -> None:
+    """Known, complete body set; inferior references; unit quaternions; ground bodies carry no weight."""
+    names = list(bodies["body"])
+    for i, name in enumerate(names):
+        if name not in REQUIRED_BODIES:
+            raise row_error(bodies, i, "body", "unknown body", expected="head, T1..T12, L1..L5, sacrum or pelvis",
+                            found=name)
+    missing = [b for b in REQUIRED_BODIES if b not in names]
+    if missing:
+        raise InputError(bodies.attrs["path"], "missing body", column="body", expected=", ".join(missing))
+    for i, row in enumerate(bodies.itertuples(index=False)):
+        kind = "head" if row.body == "head" else row.body if row.body in GROUND else "vertebra"
+        if row.kind != kind:
+            raise row_error(bodies, i, "kind", "wrong kind", expected=kind, found=row.kind)
+        if row.inferior and row.inferior not in names:
+            raise row_error(bodies, i, "inferior", "unknown body", expected="a body of this file", found=row.inferior)
+        norm = float(np.sqrt(row.qw**2 + row.qx**2 + row.qy**2 + row.qz**2))
+        if abs(norm - 1.0) > 1e-6:
+            raise row_error(bodies, i, "qw", "not a unit quaternion", expected="|q| = 1", found=round(norm, 9))
+        if row.body in GROUND and row.weight_N != 0:
+            raise row_error(bodies, i, "weight_N", "a fixed body carries no weight slice", expected="0",
+                            found=row.weight_N)
+
+
+def check_landmarks(landmarks: pd.DataFrame, bodies: pd.DataFrame) -> None:
+    """Every landmark on a known body and named ``<body>.<point>``."""
+    names = set(bodies["body"])
+    for i, row in enumerate(landmarks.itertuples(index=False)):
+        if row.body not in names:
+            raise row_error(landmarks, i, "body", "unknown body", expected="a body of bodies.csv", found=row.body)
+        if row.landmark.split(".", 1)[0] != row.body or "." not in row.landmark:
+            raise row_error(landmarks, i, "landmark", "id does not name its body",
+                            expected=f"'{row.body}.<point>'", found=row.landmark)
+
+
+def landmark_body_map(landmarks: pd.DataFrame) -> dict[str, str]:
+    """landmark id -> body name."""
+    return dict(zip(landmarks["landmark"], landmarks["body"]))
+
+
+def check_muscles(muscles: pd.DataFrame, landmarks: pd.DataFrame) -> None:
+    """Strand ends: known landmarks, on two bodies, not both fixed; one-ended links need a unit direction."""
+    body_of = landmark_body_map(landmarks)
+    for i, row in enumerate(muscles.itertuples(index=False)):
+        for column in ("origin", "insertion"):
+            lid = getattr(row, column)
+            if lid and lid not in body_of:
+                raise row_error(muscles, i, column, "unknown landmark", expected="an id of landmarks.csv", found=lid)
+        direction = np.array([row.dir_x, row.dir_y, row.dir_z], dtype=float)
+        given = np.isfinite(direction)
+        if given.any() and not given.all():
+            raise row_error(muscles, i, "dir_x", "incomplete direction", expected="dir_x, dir_y, dir_z all or none")
+        if not row.origin and not row.insertion:
+            raise row_error(muscles, i, "origin", "strand has no end", expected="an origin or an insertion landmark")
+        if not (row.origin and row.insertion):
+            if not given.all():
+                column = "insertion" if row.origin else "origin"
+                raise row_error(muscles, i, column, "empty end without a fixed direction",
+                                expected="a landmark, or dir_x/dir_y/dir_z for a one-body link")
+            if abs(np.linalg.norm(direction) - 1.0) > 1e-4:
+                raise row_error(muscles, i, "dir_x", "direction is not a unit vector", expected="norm 1",
+                                found=round(float(np.linalg.norm(direction)), 6))
+            continue
+        if given.any():
+            raise row_error(muscles, i, "dir_x", "direction given for a two-ended strand", expected="empty")
+        b_origin, b_insertion = body_of[row.origin], body_of[row.insertion]
+        if b_origin == b_insertion:
+            raise row_error(muscles, i, "insertion", "both ends on one body", expected=f"a body other than {b_origin}",
+                            found=row.insertion)
+        if b_origin in GROUND and b_insertion in GROUND:
+            raise row_error(muscles, i, "insertion", "both ends on the fixed sacrum/pelvis",
+                            expected="an end on a movable body", found=row.insertion)
+
+
+def check_couplings(couplings: pd.DataFrame, muscles: pd.DataFrame) -> None:
+    """Member lists name existing strands; band factors 0 < low <= 1 <= high."""
+    strands = set(muscles["strand"])
+    for i, row in enumerate(couplings.itertuples(index=False)):
+        for column in ("members", "others"):
+            ids = [s for s in getattr(row, column).split(";") if s]
+            for sid in ids:
+                if sid not in strands:
+                    raise row_error(couplings, i, column, "unknown strand", expected="an id of muscles.csv", found=sid)
+            need = 0 if (column == "others" and row.kind == "equal") else 1
+            if row.kind == "equal" and column == "members":
+                need = 2
+            if len(ids) < need:
+                raise row_error(couplings, i, column, "too few strands", expected=f"at least {need}", found=len(ids))
+        if row.kind == "band":
+            if not (np.isfinite(row.low) and np.isfinite(row.high) and 0 < row.low <= 1.0 <= row.high):
+                raise row_error(couplings, i, "low", "bad band", expected="0 < low <= 1 <= high",
+                                found=f"{row.low}, {row.high}")
+
+
+def level_bodies(level: str) -> tuple[str, str]:
+    """'T12/L1' -> ('T12', 'L1'); 'L5/S1' -> ('L5', 'sacrum')."""
+    upper, _, lower = level.partition("/")
+    return upper, ("sacrum" if lower == "S1" else lower)
+
+
+def check_level_ends(table: pd.DataFrame, bodies: pd.DataFrame, landmarks: pd.DataFrame) -> None:
+    """Levels join a vertebra to its inferior neighbour; each end on the vertebra the level names."""
+    body_of = landmark_body_map(landmarks)
+    inferior_of = dict(zip(bodies["body"], bodies["inferior"]))
+    for i, row in enumerate(table.itertuples(index=False)):
+        upper, lower = level_bodies(row.level)
+        if upper not in VERTEBRAE or inferior_of.get(upper) != lower:
+            raise row_error(table, i, "level", "not a level between adjacent vertebrae",
+                            expected="'<vertebra>/<its inferior neighbour>' e.g. T12/L1, L5/S1", found=row.level)
+        for column, body in (("superior_landmark", upper), ("inferior_landmark", lower)):
+            lid = getattr(row, column)
+            if lid not in body_of:
+                raise row_error(table, i, column, "unknown landmark", expected="an id of landmarks.csv", found=lid)
+            if body_of[lid] != body:
+                raise row_error(table, i, column, "end on the wrong vertebra", expected=f"a landmark of {body}",
+                                found=lid)
+
+
+def check_elements(elements: pd.DataFrame) -> None:
+    """Seven bars per level, kinds matching ids, only AF bars take compression."""
+    dup = elements.duplicated(subset=["level", "element"])
+    if dup.any():
+        i = int(np.flatnonzero(dup.to_numpy())[0])
+        raise row_error(elements, i, "element", "element given twice for its level", expected="unique per level",
+                        found=elements.iloc[i]["element"])
+    for i, row in enumerate(elements.itertuples(index=False)):
+        if row.element.split("_")[0] != row.kind:
+            raise row_error(elements, i, "kind", "kind does not match the element", expected=row.element.split("_")[0],
+                            found=row.kind)
+        if row.takes_compression != (row.kind == "AF"):
+            raise row_error(elements, i, "takes_compression", "only facet (AF) bars take compression",
+                            expected=str(row.kind == "AF").lower(), found=str(row.takes_compression).lower())
+
+
+def check_level_sets(elements: pd.DataFrame, discs: pd.DataFrame) -> None:
+    """Every disc level has its seven bars, and every bar level has a disc."""
+    levels = list(discs["level"])
+    for i, level in enumerate(elements["level"]):
+        if level not in levels:
+            raise row_error(elements, i, "level", "level has no disc", expected="a level of discs.csv", found=level)
+    for i, level in enumerate(levels):
+        have = set(elements.loc[elements["level"] == level, "element"])
+        missing = [e for e in ELEMENTS if e not in have]
+        if missing:
+            raise row_error(discs, i, "level", "level lacks bars in elements.csv", expected=", ".join(missing),
+                            found=", ".join(sorted(have)) or "none")
+
+
+def world_points(bodies: pd.DataFrame, landmarks: pd.DataFrame) -> dict[str, np.ndarray]:
+    """Upright world position of every landmark, mm (world = R(q) @ body-frame + X)."""
+    from scipy.spatial.transform import Rotation
+
+    pose = {r.body: (np.array([r.X_mm, r.Y_mm, r.Z_mm]),
+                     Rotation.from_quat([r.qw, r.qx, r.qy, r.qz], scalar_first=True).as_matrix())
+            for r in bodies.itertuples(index=False)}
+    local = landmarks[["x_mm", "y_mm", "z_mm"]].to_numpy()
+    out = {}
+    for lid, body, p in zip(landmarks["landmark"], landmarks["body"], local):
+        origin, rot = pose[body]
+        out[lid] = origin + rot @ p
+    return out
+
+
+def check_discs(discs: pd.DataFrame, world: dict[str, np.ndarray]) -> None:
+    """K1..K6 consistent with one beam (thesis App. 4) whose length is the endplate distance."""
+    props = thick_beam_properties(discs[list(DISC_K)].to_numpy())
+    for i, row in enumerate(discs.itertuples(index=False)):
+        if not abs(props["mismatch"][i]) <= DISC_CONSISTENCY_TOL:
+            raise row_error(discs, i, "K4_N", "K1..K6 cannot come from one set of E, G, A, I, J, L",
+                            expected=f"K5 + K6 = 2 K4^2/K3 within {DISC_CONSISTENCY_TOL:.0e}",
+                            found=f"relative error {props['mismatch'][i]:.3g}")
+        if not props["phi"][i] >= 0.0:
+            raise row_error(discs, i, "K6_Nmm_per_rad", "implies a negative shear parameter phi",
+                            expected="phi = 6 (K5 - K6)/(K3 L^2) - 1 >= 0", found=round(float(props["phi"][i]), 4))
+        gap = float(np.linalg.norm(world[row.superior_landmark] - world[row.inferior_landmark]))
+        length = float(props["length_mm"][i])
+        if not abs(length - gap) <= DISC_LENGTH_TOL * gap:
+            raise row_error(discs, i, "K4_N", "beam length 2 K4/K3 differs from the endplate distance",
+                            expected=f"{gap:.4f} mm", found=f"{length:.4f} mm")
+
+
+# --------------------------------------------------------------------------- the loader
+def load_subject(path: str | Path) -> Subject:
+    """Read and validate a subject folder; raises :class:`InputError` on the first problem."""
+    folder = Path(path)
+    if not folder.is_dir():
+        raise InputError(folder, "not a folder", expected="a subject folder holding subject.toml")
+    doc = read_descriptor(folder / "subject.toml")
+    files = {key: folder / doc.get("files", {}).get(key, f"{key}.csv") for key in FILE_KEYS}
+    bodies = read_table(files["bodies"], BODY_COLUMNS, key=["body"])
+    landmarks = read_table(files["landmarks"], LANDMARK_COLUMNS, key=["landmark"])
+    muscles = read_table(files["muscles"], MUSCLE_COLUMNS, key=["strand"])
+    couplings = read_table(files["couplings"], COUPLING_COLUMNS, key=["coupling"], min_rows=0)
+    elements = read_table(files["elements"], ELEMENT_COLUMNS)
+    discs = read_table(files["discs"], DISC_COLUMNS, key=["level"])
+    check_bodies(bodies)
+    check_landmarks(landmarks, bodies)
+    check_muscles(muscles, landmarks)
+    check_couplings(couplings, muscles)
+    check_level_ends(elements, bodies, landmarks)
+    check_elements(elements)
+    check_level_ends(discs, bodies, landmarks)
+    check_level_sets(elements, discs)
+    check_discs(discs, world_points(bodies, landmarks))
+    info = doc["subject"]
+    return Subject(path=folder, name=info["name"], body_weight_N=float(info["body_weight_N"]),
+                   spine_length_mm=float(info["spine_length_mm"]), bodies=bodies, landmarks=landmarks,
+                   muscles=muscles, couplings=couplings, elements=elements, discs=discs, meta=doc)
+
+
+def weight_above(subject: Subject, inferior_body: str = "sacrum") -> float:
+    """Weight of the slices above the joint onto ``inferior_body`` (default: above L5/S1), N."""
+    order = ["head", *VERTEBRAE, "sacrum"]
+    above = order[: order.index(inferior_body)]
+    bodies = subject.bodies
+    return float(bodies.loc[bodies["body"].isin(above), "weight_N"].sum())
