@@ -1,0 +1,266 @@
+"""A thin highspy wrapper: a sparse LP/QP in, a solution with a status out (thesis 6.1-6.2).
+
+The thesis solved its models with CDC's APEX revised simplex, fed by an MPS
+file (thesis 6.2, MJJ2 lines 866-930).  Here HiGHS plays APEX's part.  The
+model is a :class:`LinearProgram` (CSC matrix, row and column bounds, cost,
+optional Hessian); :class:`HighsSolver` keeps one ``highspy.Highs`` object and
+the last optimal basis, so a sequence of similar models (postures of one
+study) restarts the dual simplex from the previous basis.  A numerical outcome
+(infeasible, unbounded, iteration limit) is a :class:`Solution` with a status,
+never an exception.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import highspy
+import numpy as np
+import scipy.sparse as sp
+
+INF = highspy.kHighsInf
+
+_STATUS = {
+    highspy.HighsModelStatus.kOptimal: "optimal",
+    highspy.HighsModelStatus.kInfeasible: "infeasible",
+    highspy.HighsModelStatus.kUnbounded: "unbounded",
+    highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible_or_unbounded",
+    highspy.HighsModelStatus.kIterationLimit: "iteration_limit",
+    highspy.HighsModelStatus.kTimeLimit: "time_limit",
+    highspy.HighsModelStatus.kModelEmpty: "optimal",
+}
+
+
+@dataclass(frozen=True)
+class LinearProgram:
+    """minimise (or maximise) ``cost @ x + 0.5 x' H x`` s.t. ``row_lower <= A x <= row_upper``, col bounds.
+
+    Parameters
+    ----------
+    matrix : (m, n) scipy.sparse matrix, converted to CSC
+    row_lower, row_upper : (m,) ndarray; use ``-INF``/``INF`` for a free side, equal for an equation
+    col_lower, col_upper : (n,) ndarray
+    cost : (n,) ndarray
+    hessian : (n, n) sparse symmetric matrix or None (then the model is an LP)
+    row_names, col_names : names of rows and columns (kept for MPS files and reports)
+    maximise : maximise instead of minimise
+    """
+
+    matrix: sp.csc_matrix
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    col_lower: np.ndarray
+    col_upper: np.ndarray
+    cost: np.ndarray
+    hessian: sp.csc_matrix | None = None
+    row_names: tuple[str, ...] = field(default=())
+    col_names: tuple[str, ...] = field(default=())
+    maximise: bool = False
+
+    def __post_init__(self):
+        matrix = sp.csc_matrix(self.matrix)
+        matrix.sort_indices()
+        object.__setattr__(self, "matrix", matrix)
+        m, n = matrix.shape
+        for name, size in (("row_lower", m), ("row_upper", m), ("col_lower", n), ("col_upper", n), ("cost", n)):
+            value = np.asarray(getattr(self, name), dtype=float).reshape(-1)
+            if value.shape != (size,):
+                raise ValueError(f"LinearProgram.{name}: expected shape ({size},), found {value.shape}")
+            object.__setattr__(self, name, value)
+        for name, size in (("row_names", m), ("col_names", n)):
+            names = tuple(getattr(self, name))
+            if names and len(names) != size:
+                raise ValueError(f"LinearProgram.{name}: expected {size} names, found {len(names)}")
+            object.__setattr__(self, name, names)
+        if self.hessian is not None:
+            hessian = sp.csc_matrix(self.hessian)
+            if hessian.shape != (n, n):
+                raise ValueError(f"LinearProgram.hessian: expected shape ({n}, {n}), found {hessian.shape}")
+            object.__setattr__(self, "hessian", hessian)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, columns)."""
+        return self.matrix.shape
+
+
+@dataclass(frozen=True)
+class Solution:
+    """Outcome of one solve.
+
+    status : 'optimal', 'infeasible', 'unbounded', 'infeasible_or_unbounded', 'iteration_limit', ...
+    objective : objective value (NaN unless optimal)
+    x : (n,) column values; row_activity : (m,) A x; row_dual, col_dual : (m,), (n,) duals
+    iterations : simplex iterations (0 for a QP solved by the QP solver)
+    warm : the solve started from the previous basis
+    """
+
+    status: str
+    objective: float
+    x: np.ndarray
+    row_activity: np.ndarray
+    row_dual: np.ndarray
+    col_dual: np.ndarray
+    iterations: int = 0
+    warm: bool = False
+
+    @property
+    def optimal(self) -> bool:
+        """True when HiGHS reports an optimal solution."""
+        return self.status == "optimal"
+
+
+def _lower_triangle(hessian: sp.csc_matrix) -> sp.csc_matrix:
+    """HiGHS takes the lower triangle of the Hessian, column-wise (HessianFormat.kTriangular)."""
+    lower = sp.tril(hessian, format="csc")
+    lower.sort_indices()
+    return lower
+
+
+def _pass(highs: highspy.Highs, lp: LinearProgram) -> None:
+    """Load ``lp`` into ``highs`` in one call (numpy arrays, no per-element Python loop)."""
+    m, n = lp.shape
+    a = lp.matrix
+    sense = highspy.ObjSense.kMaximize if lp.maximise else highspy.ObjSense.kMinimize
+    args = (n, m, a.nnz)
+    tail = (lp.cost, lp.col_lower, lp.col_upper, lp.row_lower, lp.row_upper,
+            a.indptr[:-1].astype(np.int32), a.indices.astype(np.int32), a.data.astype(float))
+    integrality = np.zeros(n, dtype=np.int32)  # all continuous
+    if lp.hessian is None:
+        status = highs.passModel(*args, int(highspy.MatrixFormat.kColwise), int(sense), 0.0, *tail, integrality)
+    else:
+        q = _lower_triangle(lp.hessian)
+        status = highs.passModel(*args, q.nnz, int(highspy.MatrixFormat.kColwise),
+                                 int(highspy.HessianFormat.kTriangular), int(sense), 0.0, *tail,
+                                 q.indptr[:-1].astype(np.int32), q.indices.astype(np.int32), q.data.astype(float),
+                                 integrality)
+    if status == highspy.HighsStatus.kError:
+        raise ValueError("HiGHS rejected the model (inconsistent bounds or matrix)")
+
+
+def _pass_names(highs: highspy.Highs, lp: LinearProgram) -> None:
+    for i, name in enumerate(lp.row_names):
+        highs.passRowName(i, name)
+    for j, name in enumerate(lp.col_names):
+        highs.passColName(j, name)
+
+
+class HighsSolver:
+    """One HiGHS instance reused across solves, restarting from the last optimal basis.
+
+    Parameters
+    ----------
+    warm_start : reuse the previous optimal basis when the next model has the same shape
+    time_limit_s : wall-clock limit per solve, seconds
+    """
+
+    def __init__(self, warm_start: bool = True, time_limit_s: float = 60.0):
+        self._highs = highspy.Highs()
+        self._highs.silent()
+        self._highs.setOptionValue("time_limit", float(time_limit_s))
+        self._warm_start = warm_start
+        self._basis = None
+        self._shape: tuple[int, int] | None = None
+
+    @property
+    def highs(self) -> highspy.Highs:
+        """The underlying ``highspy.Highs`` object (for options)."""
+        return self._highs
+
+    def solve(self, lp: LinearProgram, *, names: bool = False) -> Solution:
+        """Solve ``lp``; returns a :class:`Solution` whatever the outcome.
+
+        names : also pass row/column names (needed only before :meth:`write_mps`)
+        """
+        h = self._highs
+        _pass(h, lp)
+        if names:
+            _pass_names(h, lp)
+        warm = bool(self._warm_start and self._basis is not None and self._shape == lp.shape
+                    and lp.hessian is None)
+        if warm:
+            h.setBasis(self._basis)
+        h.run()
+        return self._collect(lp, warm)
+
+    def _collect(self, lp: LinearProgram, warm: bool) -> Solution:
+        h = self._highs
+        status = _STATUS.get(h.getModelStatus(), h.modelStatusToString(h.getModelStatus()).lower())
+        m, n = lp.shape
+        sol = h.getSolution()
+        info = h.getInfo()
+        if status == "optimal":
+            self._basis = h.getBasis() if lp.hessian is None else None
+            self._shape = lp.shape
+            x = np.asarray(sol.col_value, dtype=float)
+            activity = np.asarray(sol.row_value, dtype=float)
+            row_dual = np.asarray(sol.row_dual, dtype=float) if sol.dual_valid else np.full(m, np.nan)
+            col_dual = np.asarray(sol.col_dual, dtype=float) if sol.dual_valid else np.full(n, np.nan)
+            objective = float(h.getInfo().objective_function_value)
+        else:
+            self._basis = None
+            x, activity = np.full(n, np.nan), np.full(m, np.nan)
+            row_dual, col_dual, objective = np.full(m, np.nan), np.full(n, np.nan), float("nan")
+        return Solution(status, objective, x, activity, row_dual, col_dual,
+                        int(info.simplex_iteration_count), warm)
+
+    def reset(self) -> None:
+        """Forget the stored basis (the next solve starts cold)."""
+        self._basis = None
+        self._shape = None
+
+    def write_mps(self, lp: LinearProgram, path: str | Path) -> Path:
+        """Write ``lp`` (with its row and column names) to a free-format MPS file (thesis 6.2)."""
+        path = Path(path)
+        if path.suffix.lower() != ".mps":
+            raise ValueError(f"MPS file name: expected a name ending .mps, found {path.name!r}")
+        h = highspy.Highs()
+        h.silent()
+        _pass(h, lp)
+        _pass_names(h, lp)
+        tmp = path.with_name(path.name + ".tmp.mps")
+        if h.writeModel(str(tmp)) == highspy.HighsStatus.kError:
+            raise OSError(f"{path}: HiGHS could not write the MPS file")
+        tmp.replace(path)
+        return path
+
+    def iis(self, lp: LinearProgram) -> tuple[np.ndarray, np.ndarray]:
+        """Irreducible infeasible subset of an infeasible model.
+
+        Returns
+        -------
+        rows, cols : int ndarrays of the row and column indices in the IIS (empty if feasible)
+        """
+        h = highspy.Highs()
+        h.silent()
+        _pass(h, lp)
+        h.setOptionValue("iis_strategy", 1)  # from the LP solve's dual ray, then deletion filter
+        h.run()
+        status, iis = h.getIis()
+        if status == highspy.HighsStatus.kError or not iis.valid_:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        return np.asarray(iis.row_index_, dtype=int), np.asarray(iis.col_index_, dtype=int)
+
+
+def solve_mps(path: str | Path) -> Solution:
+    """Read an MPS file with HiGHS and solve it (the read-back check of an exported model)."""
+    path = Path(path)
+    if not path.is_file():
+        raise OSError(f"{path}: file not found")
+    h = highspy.Highs()
+    h.silent()
+    if h.readModel(str(path)) == highspy.HighsStatus.kError:
+        raise ValueError(f"{path}: HiGHS could not read the MPS file")
+    h.run()
+    status = _STATUS.get(h.getModelStatus(), "error")
+    sol = h.getSolution()
+    objective = float(h.getInfo().objective_function_value) if status == "optimal" else float("nan")
+    x = np.asarray(sol.col_value, dtype=float)
+    act = np.asarray(sol.row_value, dtype=float)
+    return Solution(status, objective, x, act, np.asarray(sol.row_dual), np.asarray(sol.col_dual))
+
+
+def solve(lp: LinearProgram) -> Solution:
+    """Solve ``lp`` once with a fresh solver (no warm start)."""
+    return HighsSolver(warm_start=False).solve(lp)

@@ -1,0 +1,203 @@
+"""Result of one equilibrium solve and the output tables anyone can check (issue 5, item 6).
+
+Tables (world frame, one step):
+
+* ``muscle_forces``: one row per strand, both attachment points, the tension ``force_N``.  A
+  strand pulls each attachment towards the other.  An end on the sacrum or pelvis is on body
+  ``ground``.  A fixed-direction link (one body, thesis MUSCLE2/3) gets a virtual other end 100 mm
+  along its pull on body ``ground``, so the same rule gives its force (column ``fixed_direction``).
+* ``reactions``: per joint the force and moment acting on the superior body at the joint centre
+  (the inferior body receives the opposite), plus the same in the inferior body's frame.
+* ``loads``: weights, dead load, appliance forces.
+* ``residuals``: every row's equilibrant b, ``A x - b``, the 10.5 slack and the dual.
+
+:func:`check_tables` sums forces and moments per body from these tables alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from solve.lp.assemble import COMPONENTS, MOMENT_ARM_MM, Layout
+from solve.lp.loads import Loads
+
+VIRTUAL_END_MM = 100.0
+GROUND = "ground"
+
+
+@dataclass(frozen=True)
+class EquilibriumResult:
+    """Outcome of one posture's LP.
+
+    status : 'optimal', 'infeasible', 'unbounded', ... ; objective : optimal value
+    strand_force_N : (S,) ; reaction_force_N, reaction_moment_Nmm : (J, 3) on the superior body, world
+    max_residual : max |A x - b| over the rows of the solved LP (N or N mm)
+    slack : (6 M,) signed equation error z+ - z- (zero without slack mode)
+    tables : dict of DataFrames ('muscle_forces', 'reactions', 'loads', 'residuals')
+    iis_rows : names of the rows of the irreducible infeasible subset (when asked for)
+    """
+
+    status: str
+    objective: float
+    criterion: str
+    strand_force_N: np.ndarray
+    reaction_force_N: np.ndarray
+    reaction_moment_Nmm: np.ndarray
+    max_residual: float
+    slack: np.ndarray
+    tables: dict[str, pd.DataFrame]
+    iis_rows: tuple[str, ...] = field(default=())
+    iterations: int = 0
+
+    @property
+    def optimal(self) -> bool:
+        """True when the solve reached an optimum."""
+        return self.status == "optimal"
+
+    def summary(self) -> dict:
+        """status, objective, total muscle force, largest slack (for summary.json)."""
+        res = self.tables.get("residuals")
+        largest = None
+        if res is not None and len(res) and np.isfinite(res["slack_abs"]).any() and res["slack_abs"].max() > 0:
+            k = int(np.nanargmax(res["slack_abs"].to_numpy()))
+            largest = {"row": res["row"].iloc[k], "slack": float(res["slack_abs"].iloc[k]),
+                       "unit": res["unit"].iloc[k], "percent_of_equilibrant": _finite(res["slack_pct"].iloc[k])}
+        return {"status": self.status, "criterion": self.criterion, "objective": _finite(self.objective),
+                "total_muscle_force_N": _finite(float(np.nansum(self.strand_force_N))) if self.optimal else None,
+                "max_residual": _finite(self.max_residual), "largest_slack": largest,
+                "iis_rows": list(self.iis_rows), "simplex_iterations": self.iterations}
+
+
+def _finite(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _body_label(layout: Layout, body: np.ndarray) -> np.ndarray:
+    names = np.array(layout.body_names, dtype=object)
+    label = names[np.maximum(body, 0)]
+    ground = (body < 0) | (layout.body_row[np.maximum(body, 0)] < 0)
+    return np.where(ground, GROUND, label)
+
+
+def muscle_table(layout: Layout, points: np.ndarray, pulls: np.ndarray, force: np.ndarray) -> pd.DataFrame:
+    """muscle_forces.csv: attachments (virtual end for one-body links) and tensions."""
+    ends = layout.strand_landmark
+    pts = points.copy()
+    bodies = layout.strand_body.copy()
+    for k in (0, 1):
+        missing = ends[:, k] < 0
+        other = 1 - k
+        pts[missing, k] = pts[missing, other] + VIRTUAL_END_MM * pulls[missing, other]
+        bodies[missing, k] = -1
+    labels = [_body_label(layout, bodies[:, k]) for k in (0, 1)]
+    return pd.DataFrame({
+        "strand": list(layout.strand_names), "group": list(layout.strand_groups), "side": list(layout.strand_sides),
+        "origin_body": labels[0], "origin_X_mm": pts[:, 0, 0], "origin_Y_mm": pts[:, 0, 1], "origin_Z_mm": pts[:, 0, 2],
+        "insertion_body": labels[1], "insertion_X_mm": pts[:, 1, 0], "insertion_Y_mm": pts[:, 1, 1],
+        "insertion_Z_mm": pts[:, 1, 2], "force_N": force, "fixed_direction": (ends < 0).any(axis=1),
+        "weight": layout.strand_weight, "pcsa_mm2": layout.strand_pcsa_mm2, "intensity_N_per_mm2": force / layout.strand_pcsa_mm2,
+    })
+
+
+def reaction_table(layout: Layout, joint_points: np.ndarray, force: np.ndarray, moment: np.ndarray,
+                   inferior_rotation: np.ndarray) -> pd.DataFrame:
+    """reactions.csv: on the superior body, world frame, and in the inferior body's frame."""
+    names = np.array(layout.body_names, dtype=object)
+    local_f = np.einsum("jki,jk->ji", inferior_rotation, force)  # R^T F
+    local_m = np.einsum("jki,jk->ji", inferior_rotation, moment)
+    table = pd.DataFrame({"joint": list(layout.joint_names), "superior_body": names[layout.joint_superior],
+                          "inferior_body": names[layout.joint_inferior],
+                          "X_mm": joint_points[:, 0], "Y_mm": joint_points[:, 1], "Z_mm": joint_points[:, 2]})
+    for k, axis in enumerate("xyz"):
+        table[f"F{axis}_N"] = force[:, k]
+    for k, axis in enumerate("xyz"):
+        table[f"M{axis}_Nmm"] = moment[:, k]
+    for k, axis in enumerate("xyz"):
+        table[f"F{axis}_local_N"] = local_f[:, k]
+    for k, axis in enumerate("xyz"):
+        table[f"M{axis}_local_Nmm"] = local_m[:, k]
+    table["compression_N"] = local_f[:, 1]  # push of the inferior body up its long axis (local +y)
+    return table
+
+
+def load_table(layout: Layout, loads: Loads) -> pd.DataFrame:
+    """loads.csv: every weight, dead load and appliance force."""
+    names = np.array(layout.body_names, dtype=object)
+    table = pd.DataFrame({"body": names[loads.body] if len(loads.body) else [], "kind": list(loads.kind)})
+    for k, axis in enumerate("XYZ"):
+        table[f"{axis}_mm"] = loads.point[:, k]
+    for k, axis in enumerate("xyz"):
+        table[f"F{axis}_N"] = loads.force[:, k]
+    for k, axis in enumerate("xyz"):
+        table[f"M{axis}_Nmm"] = loads.moment[:, k]
+    return table
+
+
+def residual_table(row_names: list[str], n_eq: int, activity: np.ndarray, lower: np.ndarray,
+                   upper: np.ndarray, slack: np.ndarray, dual: np.ndarray) -> pd.DataFrame:
+    """residuals.csv: per row, the equilibrant, |violation|, the slack in N / N mm and % of b."""
+    violation = np.maximum(np.maximum(lower - activity, activity - upper), 0.0)
+    b = np.where(np.isfinite(lower), lower, upper)
+    unit = np.array(["N" if n.rsplit(".", 1)[-1].startswith("F") else "N mm" for n in row_names[:n_eq]]
+                    + ["N"] * (len(row_names) - n_eq), dtype=object)
+    slack_full = np.concatenate([slack, np.zeros(len(row_names) - n_eq)])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        pct = np.where(np.abs(b) > 0, 100.0 * np.abs(slack_full) / np.abs(b), np.where(slack_full == 0, 0.0, np.inf))
+    return pd.DataFrame({"row": row_names, "kind": ["equilibrium"] * n_eq + ["coupling"] * (len(row_names) - n_eq),
+                         "unit": unit, "equilibrant": b, "activity": activity, "residual": violation,
+                         "slack": slack_full, "slack_abs": np.abs(slack_full), "slack_pct": pct, "dual": dual})
+
+
+def _cross_sum(points: np.ndarray, forces: np.ndarray) -> np.ndarray:
+    return np.cross(points, forces)
+
+
+def check_tables(muscle_forces: pd.DataFrame, reactions: pd.DataFrame, loads: pd.DataFrame) -> pd.DataFrame:
+    """Net force (N) and moment about the world origin (N mm) on every body, from the tables alone.
+
+    Every body that is the superior body of a joint is checked (all movable bodies).  Returns a
+    DataFrame indexed by body with Fx_N .. Mz_Nmm; zero for a body in equilibrium.
+    """
+    bodies = list(reactions["superior_body"])
+    idx = {b: i for i, b in enumerate(bodies)}
+    net = np.zeros((len(bodies), 6))
+
+    def add(body_col, points, forces, moments):
+        keep = np.array([b in idx for b in body_col], dtype=bool)
+        if not keep.any():
+            return
+        rows = np.array([idx[b] for b in np.asarray(body_col)[keep]])
+        block = np.concatenate([forces[keep], _cross_sum(points[keep], forces[keep]) + moments[keep]], axis=1)
+        np.add.at(net, rows, block)
+
+    f = muscle_forces["force_N"].to_numpy(float)
+    o = muscle_forces[["origin_X_mm", "origin_Y_mm", "origin_Z_mm"]].to_numpy(float)
+    i = muscle_forces[["insertion_X_mm", "insertion_Y_mm", "insertion_Z_mm"]].to_numpy(float)
+    u = (i - o) / np.linalg.norm(i - o, axis=1, keepdims=True)
+    zero = np.zeros_like(o)
+    add(muscle_forces["origin_body"].to_numpy(), o, f[:, None] * u, zero)
+    add(muscle_forces["insertion_body"].to_numpy(), i, -f[:, None] * u, zero)
+    p = reactions[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+    rf = reactions[["Fx_N", "Fy_N", "Fz_N"]].to_numpy(float)
+    rm = reactions[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]].to_numpy(float)
+    add(reactions["superior_body"].to_numpy(), p, rf, rm)
+    add(reactions["inferior_body"].to_numpy(), p, -rf, -rm)
+    if len(loads):
+        add(loads["body"].to_numpy(), loads[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float),
+            loads[["Fx_N", "Fy_N", "Fz_N"]].to_numpy(float), loads[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]].to_numpy(float))
+    return pd.DataFrame(net, index=pd.Index(bodies, name="body"), columns=["Fx_N", "Fy_N", "Fz_N", "Mx_Nmm", "My_Nmm", "Mz_Nmm"])
+
+
+def unpack_reactions(layout: Layout, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column values -> reaction force (J, 3) N and moment (J, 3) N mm on the superior bodies."""
+    parts = x[layout.n_strands:layout.n_columns].reshape(layout.n_joints, 6, 2)
+    net = parts[:, :, 0] - parts[:, :, 1]
+    return net[:, :3], net[:, 3:] * MOMENT_ARM_MM
+
+
+__all__ = ["EquilibriumResult", "check_tables", "muscle_table", "reaction_table", "load_table",
+           "residual_table", "unpack_reactions", "COMPONENTS"]
