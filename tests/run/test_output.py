@@ -1,0 +1,37 @@
+"""Atomic writing of files and output folders."""
+
+import pytest
+
+from spinal.output import staged_folder, write_text_atomic
+
+
+def test_write_text_atomic_replaces_and_leaves_no_temp(tmp_path):
+    target = tmp_path / "a" / "x.csv"
+    write_text_atomic(target, "one\n")
+    write_text_atomic(target, "two\n")
+    assert target.read_text() == "two\n"
+    assert [p.name for p in target.parent.iterdir()] == ["x.csv"]
+
+
+def test_staged_folder_replaces_target_on_success(tmp_path):
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "old.txt").write_text("old")
+    with staged_folder(target) as stage:
+        (stage / "new.txt").write_text("new")
+        assert not (target / "new.txt").exists()          # nothing visible before the end
+    assert sorted(p.name for p in target.iterdir()) == ["new.txt"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_staged_folder_keeps_earlier_result_on_failure(tmp_path):
+    target = tmp_path / "out"
+    target.mkdir()
+    (target / "good.txt").write_text("good")
+    with pytest.raises(RuntimeError):
+        with staged_folder(target) as stage:
+            (stage / "half.txt").write_text("half")
+            raise RuntimeError("stage failed")
+    assert [p.name for p in target.iterdir()] == ["good.txt"]
+    assert (target / "good.txt").read_text() == "good"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
