@@ -1,0 +1,140 @@
+"""General projective mode: a 3x4 DLT projection per film and linear triangulation.
+
+For set-ups where the tube shift is not parallel to the film (or the films are
+not coplanar) eq. 5-4..5-6 no longer hold; any central projection does:
+film (x, y) ~ P @ (X, Y, Z, 1). P is fitted per film from a 3-D phantom by the
+direct linear transform (Hartley normalisation), and points are triangulated
+with ``cv2.triangulatePoints``. The ideal geometry is the special case
+P = [[c, 0, -s_x, 0], [0, c, -s_y, 0], [0, 0, -1, c]] with the focus at (s_x, s_y, c).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from stereo.reconstruct import IdealGeometry
+
+
+@dataclass(frozen=True)
+class DLTFit:
+    """matrix : (3, 4) ndarray, scaled so that ||matrix[2, :3]|| = 1; residuals_mm : (N, 2); rms_mm."""
+
+    matrix: np.ndarray
+    residuals_mm: np.ndarray
+    rms_mm: float
+
+
+def ideal_projection_matrices(geometry: IdealGeometry) -> np.ndarray:
+    """(2, 3, 4) projections of the two exposures implied by eq. 5-4..5-6."""
+    c = geometry.film_focus_mm
+    out = []
+    for sx, sy, _ in geometry.focus_positions():
+        out.append([[c, 0, -sx, 0], [0, c, -sy, 0], [0, 0, -1, c]])
+    return np.array(out, dtype=float)
+
+
+def project_points(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N, 3) points, mm -> (N, 2) film co-ordinates, mm, through a (3, 4) projection."""
+    points = np.asarray(points, dtype=float)
+    homogeneous = points @ matrix[:, :3].T + matrix[:, 3]
+    return homogeneous[:, :2] / homogeneous[:, 2:3]
+
+
+def _normaliser(points: np.ndarray) -> np.ndarray:
+    """Similarity moving the centroid to 0 and the mean distance to sqrt(dim)."""
+    dim = points.shape[1]
+    centre = points.mean(axis=0)
+    scale = np.sqrt(dim) / np.mean(np.linalg.norm(points - centre, axis=1))
+    transform = np.eye(dim + 1)
+    transform[:dim, :dim] *= scale
+    transform[:dim, dim] = -scale * centre
+    return transform
+
+
+def check_phantom_layout(points: np.ndarray, minimum: int, planar_tol: float = 1e-3) -> None:
+    """ValueError naming what is missing: too few points, collinear or coplanar points.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray, mm
+    minimum : fewest points accepted
+    planar_tol : smallest accepted ratio of the third to the first singular value of the centred points
+    """
+    points = np.asarray(points, dtype=float)
+    if len(points) < minimum:
+        raise ValueError(f"phantom: expected at least {minimum} points, found {len(points)}")
+    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    if singular[1] <= planar_tol * singular[0]:
+        raise ValueError(f"phantom: points are collinear (singular values {singular[0]:.3g}, {singular[1]:.3g}, "
+                         f"{singular[2]:.3g} mm); expected points spread in 3-D")
+    if singular[2] <= planar_tol * singular[0]:
+        raise ValueError(f"phantom: points are coplanar (third singular value {singular[2]:.3g} mm of "
+                         f"{singular[0]:.3g} mm); expected depth to calibrate film-focus distance and projections")
+
+
+def fit_dlt(points: np.ndarray, film_xy: np.ndarray) -> DLTFit:
+    """Direct linear transform of one film from known 3-D points.
+
+    Parameters
+    ----------
+    points : (N, 3) ndarray, mm, N >= 6, not coplanar
+    film_xy : (N, 2) ndarray, mm, their readings (corrected)
+
+    Returns
+    -------
+    DLTFit
+    """
+    points, film_xy = np.asarray(points, float), np.asarray(film_xy, float)
+    check_phantom_layout(points, 6)
+    world_norm, film_norm = _normaliser(points), _normaliser(film_xy)
+    wp = np.c_[points, np.ones(len(points))] @ world_norm.T
+    fp = np.c_[film_xy, np.ones(len(film_xy))] @ film_norm.T
+    zeros = np.zeros_like(wp)
+    rows_x = np.hstack([wp, zeros, -fp[:, :1] * wp])
+    rows_y = np.hstack([zeros, wp, -fp[:, 1:2] * wp])
+    _, _, vt = np.linalg.svd(np.vstack([rows_x, rows_y]))
+    matrix = np.linalg.inv(film_norm) @ vt[-1].reshape(3, 4) @ world_norm
+    matrix = matrix / np.linalg.norm(matrix[2, :3])
+    if np.mean(points @ matrix[2, :3] + matrix[2, 3]) < 0:
+        matrix = -matrix  # points in front of the focus have positive depth
+    residuals = project_points(matrix, points) - film_xy
+    return DLTFit(matrix, residuals, float(np.sqrt(np.mean(np.sum(residuals**2, axis=1)))))
+
+
+def triangulate(matrices: np.ndarray, film1_xy: np.ndarray, film2_xy: np.ndarray) -> np.ndarray:
+    """Linear triangulation through cv2.triangulatePoints.
+
+    Parameters
+    ----------
+    matrices : (2, 3, 4) ndarray, the two projections
+    film1_xy, film2_xy : (N, 2) ndarray, mm
+
+    Returns
+    -------
+    (N, 3) ndarray, mm
+    """
+    first = np.ascontiguousarray(np.asarray(film1_xy, dtype=np.float64).T)  # 2 x N as OpenCV expects
+    second = np.ascontiguousarray(np.asarray(film2_xy, dtype=np.float64).T)
+    homogeneous = cv2.triangulatePoints(np.asarray(matrices[0], np.float64), np.asarray(matrices[1], np.float64),
+                                        first, second)
+    return (homogeneous[:3] / homogeneous[3]).T
+
+
+def triangulation_covariance(matrices: np.ndarray, points: np.ndarray, sigma_mm: float | np.ndarray) -> np.ndarray:
+    """First-order covariance sigma^2 (J^T J)^-1 of a point seen on two films.
+
+    J (N, 4, 3) is the Jacobian of the four film co-ordinates with respect to
+    the point. Returns (N, 3, 3) ndarray, mm^2.
+    """
+    points = np.asarray(points, dtype=float)
+    blocks = []
+    for matrix in matrices:
+        homogeneous = points @ matrix[:, :3].T + matrix[:, 3]
+        film = homogeneous[:, :2] / homogeneous[:, 2:3]
+        blocks.append((matrix[None, :2, :3] - film[:, :, None] * matrix[None, 2:3, :3]) / homogeneous[:, 2, None, None])
+    jac = np.concatenate(blocks, axis=1)
+    sigma2 = np.broadcast_to(np.asarray(sigma_mm, dtype=float) ** 2, (len(points),))
+    return np.linalg.inv(np.einsum("nji,njk->nik", jac, jac)) * sigma2[:, None, None]

@@ -1,0 +1,323 @@
+"""The stereo set-up: geometry, view, reading uncertainty, fiducials, distortion; TOML in and out.
+
+The one class in the stage packages that reads a file (issue 3 asks for it).
+Errors are ``ValueError`` with one line naming the file and the key,
+expected versus found. The TOML it writes is commented, with the unit in every
+key name or, for dimensionless numbers, in the comment.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+from stereo.distortion import BrownConrady, GridPolynomial, monomial_exponents
+from stereo.frames import VIEWS
+from stereo.reconstruct import IdealGeometry
+from stereo.registration import TRANSFORMS
+
+MODES = ("ideal", "projective")
+ACTIONS = ("warn", "fail")
+DISTORTION_MODELS = ("none", "brown_conrady", "polynomial")
+
+
+@dataclass(frozen=True, eq=False)
+class FiducialSet:
+    """Index marks fixed to the stand at the film plane.
+
+    ids : (M,) mark names
+    nominal_mm : (M, 2) ndarray, mm, nominal film positions
+    transform : 'similarity' or 'affine'
+    ransac_threshold_mm : RANSAC inlier distance, mm
+    """
+
+    ids: tuple[str, ...]
+    nominal_mm: np.ndarray
+    transform: str = "similarity"
+    ransac_threshold_mm: float = 0.5
+
+
+@dataclass(frozen=True, eq=False)
+class StereoSetup:
+    """Everything needed to turn a stereo pair's readings into 3-D points.
+
+    base_shift_mm, film_focus_mm, k1_mm, k2_mm : eq. 5-4..5-6 constants, mm
+    view : 'AP', 'PA', 'lateral_L', 'lateral_R' (stereo.frames)
+    origin_mm : (3,) anatomical position of the film reference point O3, mm
+    mode : 'ideal' (eq. 5-4..5-6) or 'projective' (DLT matrices + triangulation)
+    sigma_mm : standard deviation of one reading, mm
+    y_parallax_k_sigma : tolerance of the y-parallax check in standard deviations of |y' - y''|
+    y_parallax_action : 'warn' or 'fail'
+    fiducials : FiducialSet or None
+    distortion : BrownConrady, GridPolynomial or None
+    projection_matrices : (2, 3, 4) ndarray or None; required by mode 'projective'
+    calibration : dict of reported numbers (standard errors, residuals) or None
+    """
+
+    base_shift_mm: float
+    film_focus_mm: float
+    k1_mm: float = 0.0
+    k2_mm: float = 0.0
+    view: str = "AP"
+    origin_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mode: str = "ideal"
+    sigma_mm: float = 0.1
+    y_parallax_k_sigma: float = 3.0
+    y_parallax_action: str = "warn"
+    fiducials: FiducialSet | None = None
+    distortion: BrownConrady | GridPolynomial | None = None
+    projection_matrices: np.ndarray | None = None
+    calibration: dict | None = field(default=None)
+
+    @property
+    def geometry(self) -> IdealGeometry:
+        return IdealGeometry(self.base_shift_mm, self.film_focus_mm, self.k1_mm, self.k2_mm)
+
+    def with_geometry(self, geometry: IdealGeometry, **changes) -> "StereoSetup":
+        """A copy with new eq. 5-4..5-6 constants (and any other field changes)."""
+        return replace(self, base_shift_mm=geometry.base_shift_mm, film_focus_mm=geometry.film_focus_mm,
+                       k1_mm=geometry.k1_mm, k2_mm=geometry.k2_mm, **changes)
+
+    @classmethod
+    def from_toml(cls, path: str | Path) -> "StereoSetup":
+        """Load and validate a set-up file; ValueError naming the file and key on any defect."""
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"{path}: file not found")
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not UTF-8 text ({exc.reason})") from None
+        return _setup_from_dict(data, _Keys(path))
+
+    def to_toml(self, path: str | Path) -> None:
+        """Write the set-up atomically (temp file in the same folder, then os.replace)."""
+        write_text_atomic(Path(path), setup_to_toml_text(self))
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    handle, temp = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(handle, "w", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(temp, path)
+    except BaseException:
+        if os.path.exists(temp):
+            os.unlink(temp)
+        raise
+
+
+class _Keys:
+    """Typed access to TOML keys with one-line errors naming the file and key."""
+
+    def __init__(self, path: Path):
+        self.path = path
+
+    def error(self, key: str, expected: str, found) -> ValueError:
+        return ValueError(f"{self.path}: key '{key}': expected {expected}, found {found!r}")
+
+    def table(self, data: dict, name: str, required: bool, known: tuple[str, ...]) -> dict | None:
+        if name not in data:
+            if required:
+                raise ValueError(f"{self.path}: key '{name}': missing section [{name}]")
+            return None
+        table = data[name]
+        if not isinstance(table, dict):
+            raise self.error(name, "a table", table)
+        for key in table:
+            if key not in known:
+                raise self.error(f"{name}.{key}", "one of " + ", ".join(known), key)
+        return table
+
+    def number(self, table: dict, section: str, key: str, default=None, minimum=None, strict=False) -> float:
+        full = f"{section}.{key}"
+        if key not in table:
+            if default is None:
+                raise ValueError(f"{self.path}: key '{full}': missing")
+            return float(default)
+        value = table[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise self.error(full, "a finite number", value)
+        if minimum is not None and (value < minimum or (strict and value == minimum)):
+            raise self.error(full, f"a value {'>' if strict else '>='} {minimum:g}", value)
+        return float(value)
+
+    def choice(self, table: dict, section: str, key: str, choices, default=None) -> str:
+        full = f"{section}.{key}"
+        value = table.get(key, default)
+        if value is None:
+            raise ValueError(f"{self.path}: key '{full}': missing")
+        if value not in choices:
+            raise self.error(full, "one of " + ", ".join(choices), value)
+        return value
+
+    def numbers(self, table: dict, section: str, key: str, length: int | None = None, default=None) -> tuple:
+        full = f"{section}.{key}"
+        if key not in table:
+            if default is None:
+                raise ValueError(f"{self.path}: key '{full}': missing")
+            return tuple(default)
+        value = table[key]
+        ok = isinstance(value, list) and all(
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+        if not ok or (length is not None and len(value) != length):
+            size = f"{length} " if length is not None else ""
+            raise self.error(full, f"a list of {size}finite numbers", value)
+        return tuple(float(v) for v in value)
+
+
+_STEREO_KEYS = ("base_shift_mm", "film_focus_mm", "k1_mm", "k2_mm", "view", "origin_mm", "mode")
+_READING_KEYS = ("sigma_mm",)
+_CHECK_KEYS = ("y_parallax_k_sigma", "y_parallax_action")
+_FIDUCIAL_KEYS = ("transform", "ransac_threshold_mm", "ids", "x_mm", "y_mm")
+_DISTORTION_KEYS = ("model", "centre_mm", "scale_mm", "coefficients", "degree", "coefficients_x_mm",
+                    "coefficients_y_mm")
+_PROJECTIVE_KEYS = ("film1_matrix", "film2_matrix")
+_SECTIONS = ("stereo", "readings", "checks", "fiducials", "distortion", "projective", "calibration")
+
+
+def _setup_from_dict(data: dict, keys: _Keys) -> StereoSetup:
+    for name in data:
+        if name not in _SECTIONS:
+            raise keys.error(name, "a section among " + ", ".join(_SECTIONS), name)
+    stereo = keys.table(data, "stereo", True, _STEREO_KEYS)
+    readings = keys.table(data, "readings", False, _READING_KEYS) or {}
+    checks = keys.table(data, "checks", False, _CHECK_KEYS) or {}
+    values = dict(
+        base_shift_mm=keys.number(stereo, "stereo", "base_shift_mm", minimum=0, strict=True),
+        film_focus_mm=keys.number(stereo, "stereo", "film_focus_mm", minimum=0, strict=True),
+        k1_mm=keys.number(stereo, "stereo", "k1_mm", default=0.0),
+        k2_mm=keys.number(stereo, "stereo", "k2_mm", default=0.0),
+        view=keys.choice(stereo, "stereo", "view", VIEWS),
+        origin_mm=keys.numbers(stereo, "stereo", "origin_mm", 3, default=(0.0, 0.0, 0.0)),
+        mode=keys.choice(stereo, "stereo", "mode", MODES, default="ideal"),
+        sigma_mm=keys.number(readings, "readings", "sigma_mm", default=0.1, minimum=0, strict=True),
+        y_parallax_k_sigma=keys.number(checks, "checks", "y_parallax_k_sigma", default=3.0, minimum=0, strict=True),
+        y_parallax_action=keys.choice(checks, "checks", "y_parallax_action", ACTIONS, default="warn"),
+        fiducials=_fiducials(data, keys),
+        distortion=_distortion(data, keys),
+        projection_matrices=_projective(data, keys),
+        calibration=data.get("calibration"),
+    )
+    if values["mode"] == "projective" and values["projection_matrices"] is None:
+        raise ValueError(f"{keys.path}: key 'projective': missing section [projective], required by stereo.mode = 'projective'")
+    return StereoSetup(**values)
+
+
+def _fiducials(data: dict, keys: _Keys) -> FiducialSet | None:
+    table = keys.table(data, "fiducials", False, _FIDUCIAL_KEYS)
+    if table is None:
+        return None
+    ids = table.get("ids")
+    if not isinstance(ids, list) or not all(isinstance(i, str) and i for i in ids) or len(set(ids)) != len(ids):
+        raise keys.error("fiducials.ids", "a list of distinct non-empty mark names", ids)
+    x = keys.numbers(table, "fiducials", "x_mm", len(ids))
+    y = keys.numbers(table, "fiducials", "y_mm", len(ids))
+    transform = keys.choice(table, "fiducials", "transform", TRANSFORMS, default="similarity")
+    least = 2 if transform == "similarity" else 3
+    if len(ids) < least:
+        raise keys.error("fiducials.ids", f"at least {least} marks for a {transform} transform", len(ids))
+    threshold = keys.number(table, "fiducials", "ransac_threshold_mm", default=0.5, minimum=0, strict=True)
+    return FiducialSet(tuple(ids), np.column_stack([x, y]), transform, threshold)
+
+
+def _distortion(data: dict, keys: _Keys) -> BrownConrady | GridPolynomial | None:
+    table = keys.table(data, "distortion", False, _DISTORTION_KEYS)
+    if table is None:
+        return None
+    model = keys.choice(table, "distortion", "model", DISTORTION_MODELS)
+    if model == "none":
+        return None
+    centre = keys.numbers(table, "distortion", "centre_mm", 2)
+    scale = keys.number(table, "distortion", "scale_mm", minimum=0, strict=True)
+    if model == "brown_conrady":
+        return BrownConrady(centre, scale, keys.numbers(table, "distortion", "coefficients", 5))
+    degree = table.get("degree")
+    if isinstance(degree, bool) or not isinstance(degree, int) or not 1 <= degree <= 9:
+        raise keys.error("distortion.degree", "an integer from 1 to 9", degree)
+    n_terms = len(monomial_exponents(degree))
+    return GridPolynomial(centre, scale, degree, keys.numbers(table, "distortion", "coefficients_x_mm", n_terms),
+                          keys.numbers(table, "distortion", "coefficients_y_mm", n_terms))
+
+
+def _projective(data: dict, keys: _Keys) -> np.ndarray | None:
+    table = keys.table(data, "projective", False, _PROJECTIVE_KEYS)
+    if table is None:
+        return None
+    matrices = []
+    for key in _PROJECTIVE_KEYS:
+        rows = table.get(key)
+        if not isinstance(rows, list) or len(rows) != 3 or not all(isinstance(r, list) for r in rows):
+            raise keys.error(f"projective.{key}", "3 rows of 4 numbers", rows)
+        matrices.append([keys.numbers({key: row}, "projective", key, 4) for row in rows])
+    return np.array(matrices, dtype=float)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return "[" + ", ".join(_fmt(v) for v in value) + "]"
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    return repr(float(value))
+
+
+def setup_to_toml_text(setup: StereoSetup) -> str:
+    """The commented TOML text of a set-up (read back by :meth:`StereoSetup.from_toml`)."""
+    out = ["# Stereo X-ray set-up (spinal, stage 1). Thesis ch. 5.5, eq. 5-4..5-6.", "",
+           "[stereo]",
+           f"base_shift_mm = {_fmt(setup.base_shift_mm)}  # b: tube shift between the exposures, mm (> 0)",
+           f"film_focus_mm = {_fmt(setup.film_focus_mm)}  # c: film to focus distance, mm (> 0)",
+           f"k1_mm = {_fmt(setup.k1_mm)}  # K1: film x of the foot of the mid-focus point, mm",
+           f"k2_mm = {_fmt(setup.k2_mm)}  # K2: film y of the foot of the mid-focus point, mm",
+           f"view = {_fmt(setup.view)}  # where the film is: AP, PA, lateral_L, lateral_R",
+           f"origin_mm = {_fmt(setup.origin_mm)}  # anatomical X, Y, Z of the film reference point O3, mm",
+           f"mode = {_fmt(setup.mode)}  # ideal (eq. 5-4..5-6) or projective (DLT + triangulation)",
+           "", "[readings]",
+           f"sigma_mm = {_fmt(setup.sigma_mm)}  # standard deviation of one film reading, mm",
+           "", "[checks]",
+           f"y_parallax_k_sigma = {_fmt(setup.y_parallax_k_sigma)}  # tolerance, in SDs of |y' - y''| (dimensionless)",
+           f"y_parallax_action = {_fmt(setup.y_parallax_action)}  # warn or fail"]
+    if setup.fiducials is not None:
+        fid = setup.fiducials
+        out += ["", "[fiducials]  # index marks fixed to the stand at the film plane",
+                f"transform = {_fmt(fid.transform)}  # similarity or affine",
+                f"ransac_threshold_mm = {_fmt(fid.ransac_threshold_mm)}  # RANSAC inlier distance, mm",
+                f"ids = {_fmt(list(fid.ids))}  # mark names",
+                f"x_mm = {_fmt(fid.nominal_mm[:, 0])}  # nominal film x, mm",
+                f"y_mm = {_fmt(fid.nominal_mm[:, 1])}  # nominal film y, mm"]
+    out += _distortion_lines(setup.distortion)
+    if setup.projection_matrices is not None:
+        out += ["", "[projective]  # DLT projections, stereo frame (mm) -> film (mm), homogeneous 3x4, rows"]
+        for key, matrix in zip(_PROJECTIVE_KEYS, setup.projection_matrices):
+            out.append(f"{key} = [{', '.join(_fmt(row) for row in matrix)}]")
+    if setup.calibration:
+        out += ["", "[calibration]  # how the values above were fitted (information only)"]
+        out += [f"{k} = {_fmt(v)}" for k, v in setup.calibration.items()]
+    return "\n".join(out) + "\n"
+
+
+def _distortion_lines(model) -> list[str]:
+    lines = ["", "[distortion]  # of the reading chain, applied to film readings before registration"]
+    if model is None:
+        return lines + ['model = "none"  # none, brown_conrady or polynomial']
+    lines += [f"model = {_fmt(model.model)}  # none, brown_conrady or polynomial",
+              f"centre_mm = {_fmt(model.centre_mm)}  # distortion / normalisation centre, film x, y, mm",
+              f"scale_mm = {_fmt(model.scale_mm)}  # normalising length, mm"]
+    if isinstance(model, BrownConrady):
+        return lines + [f"coefficients = {_fmt(model.coefficients)}  # k1, k2, p1, p2, k3 (OpenCV order), dimensionless"]
+    return lines + [f"degree = {model.degree}  # total degree of the correction polynomial",
+                    f"coefficients_x_mm = {_fmt(model.coefficients_x_mm)}  # ideal x = sum a_ij u^i v^j, mm",
+                    f"coefficients_y_mm = {_fmt(model.coefficients_y_mm)}  # ideal y, mm"]
