@@ -1,0 +1,150 @@
+"""The run configuration: a commented TOML file read once into typed, validated dataclasses.
+
+Every key carries its unit in its name; every key has a documented default
+(see ``sample_data/boy11/run.toml``). An unknown section or key is an error
+that lists the valid ones; a wrong type, a value out of range or a file that
+does not exist is an error naming the key. Paths are relative to the config
+file's folder.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
+
+from spinal.errors import InputError
+
+CRITERIA = ("linear", "minmax", "quadratic")
+PARALLAX_ACTIONS = ("warn", "fail")
+
+
+@dataclass(frozen=True)
+class SubjectConfig:
+    """[subject]"""
+    path: Path                                  # subject folder (docs/subject_schema.md)
+
+
+@dataclass(frozen=True)
+class StereoConfig:
+    """[stereo]"""
+    setup: Path                                 # stereo set-up TOML (stereo.setup)
+    readings: Path                              # film readings CSV of every posture
+    y_parallax: str = "warn"                    # warn | fail on readings beyond the y-parallax tolerance
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """[geometry]"""
+    upright_posture: str = "0"                  # posture label of the upright readings (step 0)
+    final_posture: str = "1"                    # posture label of the deformed readings
+    steps: int = 1                              # increments from upright to final (thesis: 1, 3, 4)
+
+
+@dataclass(frozen=True)
+class LoadsConfig:
+    """[loads]"""
+    dead_load_N: float = 0.0                    # load carried by the arms (thesis: 550 N), N
+    appliances: Path | None = None              # external appliance forces CSV, or none
+
+
+@dataclass(frozen=True)
+class LPConfig:
+    """[lp]"""
+    criterion: str = "linear"                   # linear | minmax | quadratic
+    reaction_weight: float = 2.5                # objective weight of reaction forces (thesis 1 or 2.5)
+    moment_weight_upright: float = 16.0         # weight of reaction moments, upright (thesis 12 or 16)
+    moment_weight_flexed: float = 2.0           # at full flexion (thesis 1 or 2), linear in between
+    slack_weight: float = 1000.0                # objective weight of each equation's slack (thesis 10.5)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """The whole configuration."""
+    path: Path
+    subject: SubjectConfig
+    stereo: StereoConfig
+    geometry: GeometryConfig
+    loads: LoadsConfig
+    lp: LPConfig
+
+
+SECTIONS = {"subject": SubjectConfig, "stereo": StereoConfig, "geometry": GeometryConfig,
+            "loads": LoadsConfig, "lp": LPConfig}
+PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), ("loads", "appliances")}
+POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight")}
+NON_NEGATIVE = {("loads", "dead_load_N"), ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
+CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
+
+
+def _typed(path: Path, section: str, name: str, value, kind: str):
+    """Check one value's type ('int', 'float', 'str' or a path key); returns it converted."""
+    key = f"{section}.{name}"
+    if (section, name) in PATH_KEYS:
+        if not isinstance(value, str) or not value:
+            raise InputError(path, "wrong type", key=key, expected="a file or folder path (string)", found=value)
+        target = (path.parent / value).resolve()
+        if not target.exists():
+            raise InputError(path, "file not found", key=key, expected="an existing path", found=str(target))
+        return target
+    if kind == "int":
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise InputError(path, "wrong type", key=key, expected="an integer", found=value)
+        return value
+    if kind == "float":
+        if not isinstance(value, (int, float)) or isinstance(value, bool):
+            raise InputError(path, "wrong type", key=key, expected="a number", found=value)
+        return float(value)
+    if not isinstance(value, str):
+        raise InputError(path, "wrong type", key=key, expected="a string", found=value)
+    return value
+
+
+def _check_range(path: Path, section: str, name: str, value) -> None:
+    key = f"{section}.{name}"
+    if (section, name) in POSITIVE and not value > 0:
+        raise InputError(path, "out of range", key=key, expected="a value > 0", found=value)
+    if (section, name) in NON_NEGATIVE and not value >= 0:
+        raise InputError(path, "out of range", key=key, expected="a value >= 0", found=value)
+    if (section, name) in CHOICES and value not in CHOICES[(section, name)]:
+        raise InputError(path, "unknown value", key=key, expected="one of " + ", ".join(CHOICES[(section, name)]),
+                         found=value)
+
+
+def _section(path: Path, name: str, table, cls):
+    """Build one section's dataclass from its TOML table."""
+    if not isinstance(table, dict):
+        raise InputError(path, "not a section", key=name, expected=f"[{name}]", found=table)
+    spec = {f.name: f for f in fields(cls)}
+    for key in table:
+        if key not in spec:
+            raise InputError(path, "unknown key", key=f"{name}.{key}",
+                             expected="one of " + ", ".join(f"{name}.{k}" for k in spec))
+    values = {}
+    for key, f in spec.items():
+        if key in table:
+            value = _typed(path, name, key, table[key], str(f.type).split(" ")[0])
+            _check_range(path, name, key, value)
+            values[key] = value
+        elif f.default is MISSING:  # no default: the key is required
+            raise InputError(path, "missing key", key=f"{name}.{key}")
+    return cls(**values)
+
+
+def load_config(path: str | Path) -> RunConfig:
+    """Read and validate a run configuration; raises :class:`InputError` naming the key."""
+    path = Path(path).resolve()
+    if not path.is_file():
+        raise InputError(path, "file not found")
+    try:
+        doc = tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, f"not valid TOML ({exc})") from None
+    for name in doc:
+        if name not in SECTIONS:
+            raise InputError(path, "unknown section", key=name, expected="one of " + ", ".join(SECTIONS))
+    for name in ("subject", "stereo"):
+        if name not in doc:
+            raise InputError(path, "missing section", key=name, expected=f"[{name}]")
+    parts = {name: _section(path, name, doc.get(name, {}), cls) for name, cls in SECTIONS.items()}
+    return RunConfig(path=path, **parts)

@@ -1,0 +1,64 @@
+"""A recording written with the documented entity tree reads back with its steps and exact numbers."""
+
+import numpy as np
+import pytest
+
+from spinal.cli import main
+from spinal.record import Recorder, covariance_ellipsoids
+from spinal.review import compare, read_recording
+
+
+def write_recording(path, objective):
+    rec = Recorder(path)
+    rng = np.random.default_rng(1)
+    for step in range(3):
+        rec.set_step(step)
+        pts = rng.normal(size=(4, 3))
+        rec.landmarks(pts, ["a", "b", "c", "d"], cov_mm2=np.tile(np.diag([0.01, 0.02, 0.3]), (4, 1, 1)))
+        rec.vertebrae(["T1", "T2"], pts[:2], np.array([[1.0, 0, 0, 0]] * 2), {"T1": pts[2:]})
+        rec.lines("elements", pts[:2], pts[2:], np.array([3.0, -1.0]), ["SP", "AF_L"])
+        rec.arrows("reactions", pts[:2], pts[2:], ["head/T1", "T1/T2"])
+        rec.bars("lp/deformed/slack", [0.0, 1.5, 2.0])
+        rec.scalar("lp/deformed/objective", objective + step)
+    rec.film("0", 1, rng.normal(size=(4, 2)), ["a", "b", "c", "d"], corrected_mm=rng.normal(size=(4, 2)))
+    rec.summary("# run", {"lp": {"objective": objective, "status": "optimal"}, "largest_slack": 0.1 + 0.2})
+    rec.close()
+
+
+def test_recording_round_trip(tmp_path):
+    path = tmp_path / "r.rrd"
+    write_recording(path, 1234.5678901234567)
+    contents = read_recording(path)
+    assert contents.steps["/world/landmarks"] == [0, 1, 2]
+    assert contents.steps["/world/vertebrae/T1/nodes"] == [0, 1, 2]
+    assert contents.steps["/films/0/film1/readings"] == []
+    assert contents.numbers["lp"]["objective"] == 1234.5678901234567      # exact, not rounded
+    assert contents.numbers["largest_slack"] == 0.1 + 0.2
+
+
+def test_review_cli_and_compare(tmp_path, capsys):
+    write_recording(tmp_path / "a.rrd", 10.0)
+    write_recording(tmp_path / "b.rrd", 12.5)
+    assert main(["review", str(tmp_path / "a.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert "/world/elements" in out and "lp.objective" in out
+    assert main(["review", str(tmp_path / "a.rrd"), "--compare", str(tmp_path / "b.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert "lp.objective" in out and "+2.5" in out
+    lines = compare(read_recording(tmp_path / "a.rrd"), read_recording(tmp_path / "a.rrd"))
+    assert lines[-1].strip() == "no differences in the key numbers"
+
+
+def test_review_rejects_a_file_that_is_not_a_recording(tmp_path, capsys):
+    bad = tmp_path / "x.rrd"
+    bad.write_text("not a recording")
+    assert main(["review", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "x.rrd" in err[0] and "not a rerun recording" in err[0]
+
+
+def test_ellipsoids_have_sqrt_eigenvalue_half_sizes():
+    cov = np.array([[[4.0, 0, 0], [0, 1.0, 0], [0, 0, 9.0]]])
+    half, quat = covariance_ellipsoids(cov, n_sigma=1.0)
+    assert sorted(half[0]) == pytest.approx([1.0, 2.0, 3.0])
+    assert np.linalg.norm(quat[0]) == pytest.approx(1.0)
