@@ -117,6 +117,7 @@ class Recorder:
             w, x, y, z = quats_wxyz[i]
             self.stream.log(f"world/vertebrae/{body}",
                             rr.Transform3D(translation=positions_mm[i], quaternion=rr.Quaternion(xyzw=[x, y, z, w])))
+            self.stream.log(f"world/vertebrae/{body}", rr.TransformAxes3D(axis_length=15.0))
             if nodes_body_frame and body in nodes_body_frame:
                 self.stream.log(f"world/vertebrae/{body}/nodes", rr.Points3D(nodes_body_frame[body], radii=0.6))
 
