@@ -160,8 +160,13 @@ def fit_brown_conrady(nominal_xy: np.ndarray, observed_xy: np.ndarray) -> Distor
     def residuals(params):
         return (brown_conrady_forward(nominal_xy, params[5:7], scale, params[:5]) - observed_xy).ravel()
 
-    start = np.array([0, 0, 0, 0, 0, centre[0], centre[1]], dtype=float)
-    fit = least_squares(residuals, start, x_scale=np.r_[np.full(5, 1e-3), scale, scale] * 0.1, xtol=1e-14, ftol=1e-14)
+    # The centre trades off against the tangential terms, and the cost has local minima:
+    # start from five centres (grid centre and +-5 % of the scale) and keep the best fit.
+    offsets = 0.05 * scale * np.array([[0, 0], [1, 0], [-1, 0], [0, 1], [0, -1]])
+    fits = [least_squares(residuals, np.r_[np.zeros(5), np.asarray(centre) + offset],
+                          x_scale=np.r_[np.full(5, 1e-3), 10.0, 10.0], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+            for offset in offsets]
+    fit = min(fits, key=lambda f: f.cost)
     model = BrownConrady((float(fit.x[5]), float(fit.x[6])), scale, tuple(float(v) for v in fit.x[:5]))
     return _fit_result(model, nominal_xy, observed_xy)
 

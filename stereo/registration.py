@@ -90,9 +90,26 @@ def fit_registration(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str
     if matrix is None:
         raise ValueError(f"fiducials: no {transform} transform found (marks degenerate or all outliers)")
     inliers = inliers.ravel().astype(bool)
+    matrix = least_squares_transform(read_xy[inliers], nominal_xy[inliers], transform)
     residuals = apply_transform(matrix, read_xy) - nominal_xy
     rms = float(np.sqrt(np.mean(np.sum(residuals[inliers] ** 2, axis=1))))
     return Registration(matrix, inliers, residuals, rms)
+
+
+def least_squares_transform(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str) -> np.ndarray:
+    """Linear least-squares (2, 3) transform read -> nominal on the RANSAC inliers.
+
+    Similarity: x = a u - b v + tx, y = b u + a v + ty; affine: six free terms.
+    OpenCV's own refinement stops near 1e-6 mm; this solves the normal equations exactly.
+    """
+    u, v = read_xy[:, 0], read_xy[:, 1]
+    ones, zeros = np.ones_like(u), np.zeros_like(u)
+    if transform == "similarity":
+        design = np.vstack([np.column_stack([u, -v, ones, zeros]), np.column_stack([v, u, zeros, ones])])
+        (a, b, tx, ty), *_ = np.linalg.lstsq(design, np.r_[nominal_xy[:, 0], nominal_xy[:, 1]], rcond=None)
+        return np.array([[a, -b, tx], [b, a, ty]])
+    coef, *_ = np.linalg.lstsq(np.column_stack([u, v, ones]), nominal_xy, rcond=None)
+    return coef.T
 
 
 def similarity_matrix(rotation_deg: float, shift_mm: tuple[float, float], centre_mm=(0.0, 0.0),

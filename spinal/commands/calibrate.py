@@ -132,10 +132,15 @@ def run(args) -> int:
     truth = match_phantom(readings, phantom)
     pair = phantom_registrations(args, setup)
     film = film_coordinates(correct_readings(readings.values, readings.mode, setup.distortion, pair), readings.mode)
+    n_parameters = len(GEOMETRY_NAMES) + 6 + (0 if pair else len(FILM2_NAMES))
+    if len(truth) < n_parameters:
+        raise InputError(args.readings, "too few phantom points for the parameters",
+                         expected=f"at least {n_parameters} points (b, c, K1, K2, 6 pose"
+                                  f"{'' if pair else ', 3 film-2 registration'} parameters)", found=len(truth))
     try:
         result = calibrate_geometry(truth, film, setup.geometry, fit_film2=pair is None)
     except ValueError as exc:
-        raise InputError(args.phantom, str(exc)) from None
+        raise InputError(args.phantom, str(exc), column="X_mm, Y_mm, Z_mm") from None
     print_fit(result)
     if result.status != "ok":
         raise InputError(args.phantom, "calibration ill-conditioned: this phantom cannot separate the parameters",

@@ -1,0 +1,71 @@
+"""The sample subject end to end: corrections against noise-only readings of the same truth."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from spinal.cli import main
+from stereo.frames import to_stereo
+from stereo.reconstruct import project, reconstruct
+from stereo.setup import StereoSetup
+
+
+def rms_error(landmarks_csv, truth) -> float:
+    estimated = pd.read_csv(landmarks_csv, comment="#")
+    merged = truth.merge(estimated, on=["posture", "landmark"], suffixes=("_true", ""), validate="one_to_one")
+    assert len(merged) == len(truth)
+    error = merged[["X_mm", "Y_mm", "Z_mm"]].to_numpy() - merged[["X_mm_true", "Y_mm_true", "Z_mm_true"]].to_numpy()
+    return float(np.sqrt(np.mean(np.sum(error**2, axis=1))))
+
+
+def noise_only_rms(sample, truth, seed) -> float:
+    setup = StereoSetup.from_toml(sample / "truth" / "setup_true.toml")
+    points = to_stereo(truth[["X_mm", "Y_mm", "Z_mm"]].to_numpy(), setup.view, setup.origin_mm)
+    rng = np.random.default_rng(seed)
+    readings = project(points, setup.geometry) + rng.normal(0, setup.sigma_mm, (len(points), 4))
+    estimated, _ = reconstruct(readings, setup.geometry, sigma_mm=setup.sigma_mm)
+    return float(np.sqrt(np.mean(np.sum((estimated - points) ** 2, axis=1))))
+
+
+@pytest.fixture
+def truth(sample):
+    return pd.read_csv(sample / "truth" / "landmarks.csv", comment="#")
+
+
+def test_all_corrections_within_1_2_of_noise_only(sample, truth, tmp_path, capsys):
+    out = tmp_path / "landmarks.csv"
+    status = main(["reconstruct", str(sample / "readings.csv"), "--setup", str(sample / "setup.toml"),
+                   "--fiducials", str(sample / "fiducials.csv"), "-o", str(out)])
+    assert status == 0, capsys.readouterr().err
+    corrected = rms_error(out, truth)
+    baseline = np.mean([noise_only_rms(sample, truth, seed) for seed in range(5)])
+    print(f"3-D RMS: all corrections {corrected:.3f} mm, noise-only {baseline:.3f} mm, ratio {corrected / baseline:.3f}")
+    assert corrected <= 1.2 * baseline
+
+
+def test_without_corrections_the_error_is_large(sample, truth, tmp_path, capsys):
+    out = tmp_path / "raw.csv"
+    assert main(["reconstruct", str(sample / "readings.csv"), "--setup", str(sample / "setup_start.toml"),
+                 "-o", str(out)]) == 0
+    capsys.readouterr()
+    assert rms_error(out, truth) > 10 * noise_only_rms(sample, truth, 0)
+
+
+def test_output_columns_and_covariance(sample, tmp_path, capsys):
+    out = tmp_path / "landmarks.csv"
+    main(["reconstruct", str(sample / "readings.csv"), "--setup", str(sample / "setup.toml"),
+          "--fiducials", str(sample / "fiducials.csv"), "-o", str(out)])
+    capsys.readouterr()
+    frame = pd.read_csv(out, comment="#")
+    assert list(frame.columns) == ["posture", "landmark", "X_mm", "Y_mm", "Z_mm", "cov_XX_mm2", "cov_XY_mm2",
+                                   "cov_XZ_mm2", "cov_YY_mm2", "cov_YZ_mm2", "cov_ZZ_mm2", "y_parallax_mm"]
+    assert set(frame["posture"]) == {f"flexion.{i}" for i in range(5)}
+    # AP view: depth (anatomical Z) is the weak direction
+    assert (frame["cov_ZZ_mm2"] > 10 * frame["cov_XX_mm2"]).all()
+    # clean readings: at most 1 % beyond the 3-SD y-parallax tolerance
+    assert (frame["y_parallax_mm"].abs() > 3 * 0.1 * np.sqrt(2)).mean() <= 0.01
+
+
+def test_sample_files_are_small(sample):
+    total = sum(p.stat().st_size for p in sample.rglob("*") if p.is_file())
+    assert total < 1_000_000, total
