@@ -4,7 +4,7 @@ Unknowns (columns), in this order:
 
 * one tension per muscle strand, >= 0 (MJJ2 procedures MUSCLE1-5, lines 50-356 and 678-707);
 * per joint ``sup/inf`` (head/T1 .. L5/S1) six reaction components Fx, Fy, Fz, Mx, My, Mz acting
-  on the superior body, each split into a ``+`` and a ``-`` part >= 0 so that the objective
+  on the superior body, along the axes of the inferior body's frame, each split into a ``+`` and a ``-`` part >= 0 so that the objective
   weighs the modulus (MJJ2 lines 712-731).  A moment column is, as in MJJ2 (line 727
   ``RXA := 15``), a force on a 15 mm arm: its value is in N and the moment is 15 mm times it.
 
@@ -300,24 +300,30 @@ def _strand_pattern(strand_body, body_row):
     return rows, cols, active
 
 
-# Structural nonzeros of a reaction force column e_c in the moment rows: (r x e_c) has
-# components on the two other axes; for a moment column only the row of that component.
-_CROSS_ROWS = np.array([[0, 4, 5], [1, 5, 3], [2, 3, 4]])
+def _reaction_mask(inferior_movable: np.ndarray) -> np.ndarray:
+    """Structural nonzeros of the '+' reaction columns, (J, 6 components, 2 bodies, 6 slots).
+
+    A force component (local axis of the inferior body) reaches all six rows of both bodies; a
+    moment component only the three moment rows (slots 0-2 hold them).  No rows on ground.
+    """
+    mask = np.ones((inferior_movable.shape[0], 6, 2, 6), dtype=bool)
+    mask[:, 3:, :, 3:] = False
+    mask[:, :, 1, :] &= inferior_movable[:, None, None]
+    return mask
 
 
-def _reaction_pattern(layout_rows, joint_superior, joint_inferior, body_row, n_strands):
-    """Rows/cols of reaction entries: per joint, 6 components, 2 bodies, up to 3 rows (padded)."""
+def _reaction_pattern(joint_superior, joint_inferior_movable, joint_inferior, body_row, n_strands):
+    """Rows and '+' columns of the reaction entries, each (J, 6, 2, 6), with the mask."""
     J = joint_superior.shape[0]
     bodies = np.stack([joint_superior, joint_inferior], axis=1)  # (J, 2)
-    base = np.where(bodies >= 0, body_row[np.maximum(bodies, 0)], -1)  # (J, 2)
-    local = np.zeros((6, 3), dtype=np.int64)
-    local[:3] = _CROSS_ROWS
-    local[3:] = np.array([3, 4, 5])[:, None]
-    width = np.array([3, 3, 3, 1, 1, 1])
-    rows = base[:, None, :, None] + local[None, :, None, :]  # (J, 6, 2, 3)
-    used = (base[:, None, :, None] >= 0) & (np.arange(3)[None, None, None, :] < width[None, :, None, None])
+    base = body_row[bodies]  # -1 on ground, masked out
+    local = np.zeros((6, 6), dtype=np.int64)
+    local[:3] = np.arange(6)
+    local[3:, :3] = np.array([3, 4, 5])
+    rows = base[:, None, :, None] + local[None, :, None, :]
     plus = n_strands + 12 * np.arange(J)[:, None] + 2 * np.arange(6)[None, :]  # (J, 6)
-    return rows, plus, used
+    cols = np.broadcast_to(plus[:, :, None, None], rows.shape)
+    return rows, cols, _reaction_mask(joint_inferior_movable)
 
 
 def build_layout(bodies: pd.DataFrame, landmarks: pd.DataFrame, muscles: pd.DataFrame,
@@ -358,8 +364,7 @@ def build_layout(bodies: pd.DataFrame, landmarks: pd.DataFrame, muscles: pd.Data
     coupling, c_lo, c_hi, c_names = _coupling_rows(couplings, strand_index, groups, len(strand_names))
 
     s_rows, s_cols, s_active = _strand_pattern(strand_body, body_row)
-    r_rows, r_plus, r_used = _reaction_pattern(None, js, ji_eq, body_row, len(strand_names))
-    r_cols = np.broadcast_to(r_plus[:, :, None, None], r_rows.shape)
+    r_rows, r_cols, r_used = _reaction_pattern(js, ji_eq >= 0, ji, body_row, len(strand_names))
     rows_plus = r_rows[r_used]
     cols_plus = r_cols[r_used]
     m_eq = int((body_row >= 0).sum()) * 6
@@ -441,23 +446,23 @@ def joint_points(layout: Layout, geometry: Geometry) -> np.ndarray:
 
 
 def _reaction_values(layout: Layout, geometry: Geometry, points: np.ndarray) -> np.ndarray:
-    """Values of the '+' reaction columns at the pattern positions: (J, 6, 2, 3) padded.
+    """Values of the '+' reaction columns, (J, 6, 2, 6) aligned with :func:`_reaction_mask`.
 
-    A unit force e_c at the joint centre P on a body with node X adds e_c to its force rows and
-    (P - X) x e_c to its moment rows; a unit moment column adds the 15 mm arm (MJJ2 line 727).
-    The inferior body receives the opposite (Newton's third law).
+    Reaction components are along the axes e_c of the inferior body's frame (world e_c = column c
+    of its rotation), so that the weighted sum of |components| does not depend on where the
+    subject stands or faces (the thesis used world axes; in upright they nearly coincide).
+    A unit force along e_c at the joint centre P on a body with node X adds e_c to its force rows
+    and (P - X) x e_c to its moment rows; a unit moment column adds 15 mm e_c to the moment rows
+    (MJJ2 line 727).  The inferior body receives the opposite (Newton's third law).
     """
     bodies = np.stack([layout.joint_superior, layout.joint_inferior], axis=1)
-    sign = np.array([1.0, -1.0])[None, :]
-    r = (points[:, None, :] - geometry.body_position[bodies]) * sign[:, :, None]  # (J, 2, 3), signed
-    rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
-    vals = np.zeros((layout.n_joints, 6, 2, 3))
-    vals[:, :3, :, 0] = sign[:, None, :]
-    # r x e_x = (0, rz, -ry) -> rows My, Mz; r x e_y = (-rz, 0, rx) -> Mz, Mx; r x e_z = (ry, -rx, 0) -> Mx, My
-    vals[:, 0, :, 1], vals[:, 0, :, 2] = rz, -ry
-    vals[:, 1, :, 1], vals[:, 1, :, 2] = rx, -rz
-    vals[:, 2, :, 1], vals[:, 2, :, 2] = ry, -rx
-    vals[:, 3:, :, 0] = MOMENT_ARM_MM * sign[:, None, :]
+    sign = np.array([1.0, -1.0])
+    axes = geometry.body_rotation[layout.joint_inferior].transpose(0, 2, 1)  # (J, 3 axes, 3 xyz)
+    r = (points[:, None, :] - geometry.body_position[bodies]) * sign[None, :, None]  # (J, 2, 3) signed
+    vals = np.zeros((layout.n_joints, 6, 2, 6))
+    vals[:, :3, :, :3] = axes[:, :, None, :] * sign[None, None, :, None]
+    vals[:, :3, :, 3:] = cross(r[:, None, :, :], axes[:, :, None, :])
+    vals[:, 3:, :, :3] = MOMENT_ARM_MM * vals[:, :3, :, :3]
     return vals
 
 
@@ -478,10 +483,7 @@ def matrix_values(layout: Layout, geometry: Geometry) -> tuple[np.ndarray, np.nd
     active = np.where(sb >= 0, layout.body_row[np.maximum(sb, 0)], -1) >= 0
     jp = joint_points(layout, geometry)
     rvals = _reaction_values(layout, geometry, jp)
-    used = np.ones((layout.n_joints, 6, 2, 3), dtype=bool)
-    used[:, :, 1, :] &= layout.joint_inferior_movable[:, None, None]
-    used[:, 3:, :, 1:] = False
-    rplus = rvals[used]
+    rplus = rvals[_reaction_mask(layout.joint_inferior_movable)]
     data = np.concatenate([svals[active].ravel(), rplus, -rplus, layout.coupling_data])
     return data[layout.pattern_order], points, jp
 

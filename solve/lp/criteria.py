@@ -157,8 +157,8 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
     layout, matrix : from :func:`solve.lp.assemble.build_layout` / ``assemble_matrix``
     rhs : (6 M,) equilibrium right-hand side (loads moved over, eq. 10-1)
     options : :class:`Options`
-    known_reactions : (J, 6) reaction force (N) and moment (N mm) on each superior body, world
-        frame: fixes the reaction columns (MJJ4 mode); None -> reactions are unknowns
+    known_reactions : (J, 6) reaction force (N) and moment (N mm) on each superior body, along
+        the inferior body's axes (the columns' frame): fixes the reaction columns (MJJ4 mode); None -> reactions are unknowns
     names : attach row and column names (for MPS files)
 
     Returns

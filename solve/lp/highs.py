@@ -182,7 +182,10 @@ class HighsSolver:
         if warm:
             h.setBasis(self._basis)
         h.run()
-        return self._collect(lp, warm)
+        solution = self._collect(lp, warm)
+        if lp.hessian is not None and solution.optimal:
+            solution = polish(lp, solution)
+        return solution
 
     def _collect(self, lp: LinearProgram, warm: bool) -> Solution:
         h = self._highs
@@ -241,6 +244,38 @@ class HighsSolver:
         if status == highspy.HighsStatus.kError or not iis.valid_:
             return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
         return np.asarray(iis.row_index_, dtype=int), np.asarray(iis.col_index_, dtype=int)
+
+
+def polish(lp: LinearProgram, solution: Solution, active_tol: float = 1e-7) -> Solution:
+    """Remove the QP solver's constraint residual (about 1e-6 here) by a minimum-norm correction.
+
+    HiGHS's QP solver stops at its feasibility tolerance; tightening it makes the active-set
+    method fail on this model.  The correction ``dx`` solves ``A_act dx = r`` in the least-squares
+    sense over the columns away from their bounds, where ``A_act`` holds the equations and the
+    violated inequality rows and ``r`` the residual of each.  It changes x by about the residual,
+    far below the model's accuracy, and is kept only if it leaves every bound satisfied.
+    """
+    x = np.clip(solution.x, lp.col_lower, lp.col_upper)  # the QP may leave bounds by ~1e-8
+    activity = lp.matrix @ x
+    target = np.clip(activity, lp.row_lower, lp.row_upper)
+    rows = np.flatnonzero((lp.row_lower == lp.row_upper) | (target != activity))
+    free = np.flatnonzero((x - lp.col_lower > active_tol) & (lp.col_upper - x > active_tol))
+    if rows.size == 0 or free.size == 0:
+        return solution
+    a = lp.matrix[rows][:, free].toarray()
+    dx = np.linalg.lstsq(a, target[rows] - activity[rows], rcond=None)[0]
+    candidate = x.copy()
+    candidate[free] += dx
+    new_activity = lp.matrix @ candidate
+    ok = (candidate >= lp.col_lower - 1e-12).all() and (candidate <= lp.col_upper + 1e-12).all()
+    before = lp.matrix @ solution.x
+    worse = np.maximum(lp.row_lower - new_activity, new_activity - lp.row_upper).max() > \
+        np.maximum(lp.row_lower - before, before - lp.row_upper).max()
+    if not ok or worse:
+        return solution
+    objective = float(lp.cost @ candidate + 0.5 * candidate @ (lp.hessian @ candidate))
+    return Solution(solution.status, objective, candidate, new_activity, solution.row_dual, solution.col_dual,
+                    solution.iterations, solution.warm)
 
 
 def solve_mps(path: str | Path) -> Solution:

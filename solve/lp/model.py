@@ -18,7 +18,7 @@ from solve.lp.highs import HighsSolver, LinearProgram, Solution
 from solve.lp.loads import (DEAD_LOAD_BODIES, Loads, appliance_loads, body_mass_arrays, dead_load_loads,
                             weight_loads)
 from solve.lp.result import (EquilibriumResult, load_table, muscle_table, reaction_table, residual_table,
-                             unpack_reactions)
+                             unpack_reactions, world_to_local)
 
 
 class EquilibriumModel:
@@ -50,6 +50,8 @@ class EquilibriumModel:
         """The LP of a posture, with the strand and joint geometry used."""
         matrix, points, joints = assemble_matrix(self.layout, geometry)
         rhs = load_rhs(self.layout, geometry, loads.body, loads.point, loads.force, loads.moment)
+        if known_reactions is not None:  # world -> the inferior bodies' axes of the columns
+            known_reactions = world_to_local(geometry.body_rotation[self.layout.joint_inferior], known_reactions)
         lp = build_program(self.layout, matrix, rhs, options, known_reactions, names)
         return lp, points, joints
 
@@ -64,7 +66,8 @@ class EquilibriumModel:
         options : criterion and mode (:class:`solve.lp.criteria.Options`)
         dead_load_N : load carried by the arms, N (thesis 7.2.1(b): 550)
         appliances : appliance table (:func:`solve.lp.loads.appliance_loads`)
-        known_reactions : (J, 6) reactions on the superior bodies (MJJ4 mode), N and N mm
+        known_reactions : (J, 6) reactions on the superior bodies at the joint centres
+            (:func:`solve.lp.assemble.joint_points`), world frame, N and N mm (MJJ4 mode)
         iis : on an infeasible model, compute HiGHS's irreducible infeasible subset
         tables : build the output DataFrames (off in benchmarks)
         """
@@ -85,7 +88,8 @@ class EquilibriumModel:
         S, m_eq, n = layout.n_strands, layout.n_equilibrium_rows, layout.n_columns
         x = solution.x
         force = x[:S]
-        reaction_force, reaction_moment = unpack_reactions(layout, x)
+        inferior_rotation = geometry.body_rotation[layout.joint_inferior]
+        reaction_force, reaction_moment = unpack_reactions(layout, x, inferior_rotation)
         if options.slack_weight is not None and solution.optimal:
             width = lp.shape[1]
             slack = x[width - 2 * m_eq:width - m_eq] - x[width - m_eq:]
@@ -97,7 +101,6 @@ class EquilibriumModel:
         out: dict[str, pd.DataFrame] = {}
         if tables:
             _, pulls = strand_geometry(layout, geometry)
-            inferior_rotation = geometry.body_rotation[layout.joint_inferior]
             names = layout.row_names()
             k = len(names)
             out = {"muscle_forces": muscle_table(layout, points, pulls, force),

@@ -192,11 +192,22 @@ def check_tables(muscle_forces: pd.DataFrame, reactions: pd.DataFrame, loads: pd
     return pd.DataFrame(net, index=pd.Index(bodies, name="body"), columns=["Fx_N", "Fy_N", "Fz_N", "Mx_Nmm", "My_Nmm", "Mz_Nmm"])
 
 
-def unpack_reactions(layout: Layout, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Column values -> reaction force (J, 3) N and moment (J, 3) N mm on the superior bodies."""
+def unpack_reactions(layout: Layout, x: np.ndarray, inferior_rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column values -> world reaction force (J, 3) N and moment (J, 3) N mm on the superior bodies.
+
+    inferior_rotation : (J, 3, 3) body -> world rotation of each joint's inferior body (the
+        columns are components along its axes)
+    """
     parts = x[layout.n_strands:layout.n_columns].reshape(layout.n_joints, 6, 2)
     net = parts[:, :, 0] - parts[:, :, 1]
-    return net[:, :3], net[:, 3:] * MOMENT_ARM_MM
+    world = np.einsum("jik,jlk->jli", inferior_rotation, net.reshape(-1, 2, 3))
+    return world[:, 0], world[:, 1] * MOMENT_ARM_MM
+
+
+def world_to_local(inferior_rotation: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(J, 6) world force/moment -> components along the inferior bodies' axes (R^T v)."""
+    v = np.asarray(values, float).reshape(-1, 2, 3)
+    return np.einsum("jki,jlk->jli", inferior_rotation, v).reshape(-1, 6)
 
 
 __all__ = ["EquilibriumResult", "check_tables", "muscle_table", "reaction_table", "load_table",
