@@ -1,0 +1,13 @@
+"""Structural analysis of the spine (thesis ch. 8, 9, program MJJ1, App. 4).
+
+Rigid vertebrae joined level by level by bars and a thick disc beam:
+element stiffness (:mod:`.elements`), the exact rigid map of secondary nodes
+(:mod:`.kinematics`), level stiffness R^T K R (:mod:`.level`), the
+incremental inverse analysis of MJJ1 (:mod:`.incremental`), the forward solve
+(:mod:`.forward`) and the reversal iteration of ch. 8 (:mod:`.reversal`).
+"""
+
+from solve.structural.level import SpineModel, level_stiffness, global_stiffness
+from solve.structural.incremental import IncrementalResult, analyse_increments
+
+__all__ = ["SpineModel", "level_stiffness", "global_stiffness", "IncrementalResult", "analyse_increments"]
