@@ -168,6 +168,32 @@ def canonical_jacobian(canonical: np.ndarray, geometry: IdealGeometry) -> np.nda
     return jac
 
 
+def _covariance(canonical: np.ndarray, points: np.ndarray, geometry: IdealGeometry, moment: np.ndarray,
+                sigma2: np.ndarray) -> np.ndarray:
+    """sigma^2 Jc M Jc^T written out for the sparse Jacobian of eq. 5-4..5-6.
+
+    Jc = [[a, 0, e], [0, a, f], [0, 0, g]] (rows X, Y, Z; columns x', y, p) with
+    a = b/D, e = dX/dp, f = dY/dp, g = dZ/dp (see :func:`canonical_jacobian`);
+    M = R R^T is the reading map's constant moment (3, 3). Batched 3x3 products
+    in numpy are slow (25 ms per 1e5 points); these six sums take about 3 ms.
+    """
+    b, c = geometry.base_shift_mm, geometry.film_focus_mm
+    denominator = b + canonical[:, 2]
+    a = b / denominator
+    e = (geometry.k1_mm - b / 2 - points[:, 0]) / denominator
+    f = (geometry.k2_mm - points[:, 1]) / denominator
+    g = c * b / denominator**2
+    m = moment
+    cov = np.empty((len(points), 3, 3))
+    cov[:, 0, 0] = a * a * m[0, 0] + 2 * a * e * m[0, 2] + e * e * m[2, 2]
+    cov[:, 1, 1] = a * a * m[1, 1] + 2 * a * f * m[1, 2] + f * f * m[2, 2]
+    cov[:, 2, 2] = g * g * m[2, 2]
+    cov[:, 0, 1] = cov[:, 1, 0] = a * (a * m[0, 1] + f * m[0, 2]) + e * (a * m[1, 2] + f * m[2, 2])
+    cov[:, 0, 2] = cov[:, 2, 0] = g * (a * m[0, 2] + e * m[2, 2])
+    cov[:, 1, 2] = cov[:, 2, 1] = g * (a * m[1, 2] + f * m[2, 2])
+    return cov * sigma2[:, None, None]
+
+
 def reconstruct(readings: np.ndarray, geometry: IdealGeometry, mode: str = "digitised",
                 sigma_mm: float | np.ndarray = 0.0) -> tuple[np.ndarray, np.ndarray]:
     """Points and their first-order covariance from film readings.
@@ -189,10 +215,8 @@ def reconstruct(readings: np.ndarray, geometry: IdealGeometry, mode: str = "digi
     reading_map = reading_jacobian(mode, readings.shape[1])
     canonical = readings @ reading_map.T
     points = reconstruct_canonical(canonical, geometry)
-    jac = canonical_jacobian(canonical, geometry) @ reading_map
     sigma2 = np.broadcast_to(np.asarray(sigma_mm, dtype=float) ** 2, (len(points),))
-    covariance = np.einsum("nij,nkj->nik", jac, jac) * sigma2[:, None, None]
-    return points, covariance
+    return points, _covariance(canonical, points, geometry, reading_map @ reading_map.T, sigma2)
 
 
 def project(points: np.ndarray, geometry: IdealGeometry, mode: str = "digitised") -> np.ndarray:

@@ -7,7 +7,8 @@ stand at the film plane, so their nominal film positions do not depend on the
 tube position; marks that move with the cassette cannot reveal its
 misregistration. A similarity (rotation, translation, uniform scale) or a full
 affine transform from read to nominal positions is estimated per film with
-OpenCV's RANSAC estimators and applied to every reading on that film.
+OpenCV's RANSAC estimators (outlier rejection), refitted by linear least squares
+on the inliers, and applied to every reading on that film.
 """
 
 from __future__ import annotations

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +129,11 @@ def run(args) -> int:
     parallax = parallax_check(readings, corrected, sigma, setup)
     points, covariance = reconstruct_corrected(corrected, readings.mode, setup, sigma)
     write_landmarks(landmarks_frame(readings, points, covariance, parallax), output, setup)
+    if setup.projection_matrices is not None:
+        other = replace(setup, mode="ideal" if setup.mode == "projective" else "projective")
+        gap = np.linalg.norm(reconstruct_corrected(corrected, readings.mode, other, sigma)[0] - points, axis=1)
+        print(f"ideal vs general (DLT) reconstruction: RMS difference {np.sqrt(np.mean(gap**2)):.3f} mm, "
+              f"max {gap.max():.3f} mm")
     if registrations:
         worst = max(max(r.rms_mm for r in pair) for pair in registrations.values())
         print(f"registration: {len(registrations)} posture(s), worst fiducial RMS residual {worst:.3f} mm")

@@ -116,3 +116,12 @@ def test_mahalanobis_detects_optimistic_covariance(geometry):
     noisy = project(points, geometry) + rng.normal(0, 0.2, (10000, 4))
     estimates, covariance = reconstruct(noisy, geometry, sigma_mm=0.1)  # claims half the true SD
     assert mahalanobis_squared(estimates - points, covariance).mean() > 10
+
+
+@pytest.mark.parametrize("mode, columns", [("digitised", 4), ("comparator", 3), ("comparator", 4)])
+def test_covariance_equals_jacobian_product(geometry, spine_points, mode, columns):
+    from stereo.reconstruct import reading_jacobian
+    readings = project(spine_points, geometry, mode)[:, :columns]
+    _, covariance = reconstruct(readings, geometry, mode, 0.3)
+    jac = canonical_jacobian(canonical_readings(readings, mode), geometry) @ reading_jacobian(mode, columns)
+    np.testing.assert_allclose(covariance, 0.09 * jac @ jac.transpose(0, 2, 1), rtol=1e-12, atol=1e-15)
