@@ -235,15 +235,16 @@ class HighsSolver:
         -------
         rows, cols : int ndarrays of the row and column indices in the IIS (empty if feasible)
         """
-        h = highspy.Highs()
-        h.silent()
-        _pass(h, lp)
-        h.setOptionValue("iis_strategy", 1)  # from the LP solve's dual ray, then deletion filter
-        h.run()
-        status, iis = h.getIis()
-        if status == highspy.HighsStatus.kError or not iis.valid_:
-            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
-        return np.asarray(iis.row_index_, dtype=int), np.asarray(iis.col_index_, dtype=int)
+        for strategy in (2, 4):  # HiGHS iis_strategy values that succeed on these models
+            h = highspy.Highs()
+            h.silent()
+            _pass(h, lp)
+            h.setOptionValue("iis_strategy", strategy)
+            h.run()
+            status, iis = h.getIis()
+            if status != highspy.HighsStatus.kError and iis.valid_ and len(iis.row_index_):
+                return np.asarray(iis.row_index_, dtype=int), np.asarray(iis.col_index_, dtype=int)
+        return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
 
 
 def polish(lp: LinearProgram, solution: Solution, active_tol: float = 1e-7) -> Solution:

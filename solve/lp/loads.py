@@ -122,10 +122,10 @@ def dead_load_loads(layout: Layout, com_mm: np.ndarray, geometry: Geometry, dead
     if dead_load_N == 0:
         return Loads.concat([])
     index = {n: i for i, n in enumerate(layout.body_names)}
-    missing = [c for c in carriers if c not in index]
-    if missing:
-        raise ValueError(f"dead load carriers: expected bodies of bodies.csv, found {missing[0]!r}")
-    keep = np.array([index[c] for c in carriers])
+    present = [c for c in carriers if c in index]  # a small subject may lack some of T2-T5
+    if not present:
+        raise ValueError(f"dead load carriers: expected bodies of bodies.csv among {list(carriers)}")
+    keep = np.array([index[c] for c in present])
     com = com_mm[keep]
     point = np.einsum("nij,nj->ni", geometry.body_rotation[keep], com) + geometry.body_position[keep]
     force = np.tile(GRAVITY * dead_load_N / len(keep), (len(keep), 1))

@@ -98,18 +98,30 @@ class EquilibriumModel:
         activity = lp.matrix @ x if solution.optimal else np.full(lp.shape[0], np.nan)
         violation = np.maximum(np.maximum(lp.row_lower - activity, activity - lp.row_upper), 0.0)
         max_residual = float(violation.max()) if solution.optimal and len(violation) else float("nan")
+        if options.slack_weight is not None and solution.optimal:
+            loads = Loads.concat([loads, self._slack_loads(geometry, slack)])
         out: dict[str, pd.DataFrame] = {}
         if tables:
             _, pulls = strand_geometry(layout, geometry)
             names = layout.row_names()
             k = len(names)
+            gross = abs(lp.matrix[:k]) @ np.abs(x) if solution.optimal else np.full(k, np.nan)
             out = {"muscle_forces": muscle_table(layout, points, pulls, force),
                    "reactions": reaction_table(layout, joints, reaction_force, reaction_moment, inferior_rotation),
                    "loads": load_table(layout, loads),
                    "residuals": residual_table(names, m_eq, activity[:k], lp.row_lower[:k], lp.row_upper[:k],
-                                               slack, solution.row_dual[:k])}
+                                               slack, solution.row_dual[:k], gross)}
         return EquilibriumResult(solution.status, solution.objective, options.criterion, force, reaction_force,
                                  reaction_moment, max_residual, slack, out, iis_rows, solution.iterations)
+
+    def _slack_loads(self, geometry: Geometry, slack: np.ndarray) -> Loads:
+        """The 10.5 slack as a residual load at each body's primary node (kind 'slack'), so that
+        the output tables still balance: A x + z = b means z acts like one more external load."""
+        bodies = self.layout.movable
+        z = slack.reshape(-1, 6)
+        keep = np.abs(z).max(axis=1) > 0
+        return Loads(bodies[keep], ("slack",) * int(keep.sum()), geometry.body_position[bodies[keep]],
+                     z[keep, :3].copy(), z[keep, 3:].copy())
 
     def write_mps(self, geometry: Geometry, options: Options, path, *, dead_load_N: float = 0.0,
                   appliances: pd.DataFrame | None = None, known_reactions: np.ndarray | None = None):

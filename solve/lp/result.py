@@ -138,18 +138,24 @@ def load_table(layout: Layout, loads: Loads) -> pd.DataFrame:
 
 
 def residual_table(row_names: list[str], n_eq: int, activity: np.ndarray, lower: np.ndarray,
-                   upper: np.ndarray, slack: np.ndarray, dual: np.ndarray) -> pd.DataFrame:
-    """residuals.csv: per row, the equilibrant, |violation|, the slack in N / N mm and % of b."""
+                   upper: np.ndarray, slack: np.ndarray, dual: np.ndarray, gross: np.ndarray) -> pd.DataFrame:
+    """residuals.csv: per row, the equilibrant b, |violation|, the slack in N / N mm and in % of b.
+
+    gross : (rows,) sum_j |a_ij x_j|, the row's gross flow; the percentage uses it instead of |b|
+        when b = 0 (a row with no load, where a percentage of b is undefined).
+    """
     violation = np.maximum(np.maximum(lower - activity, activity - upper), 0.0)
     b = np.where(np.isfinite(lower), lower, upper)
     unit = np.array(["N" if n.rsplit(".", 1)[-1].startswith("F") else "N mm" for n in row_names[:n_eq]]
                     + ["N"] * (len(row_names) - n_eq), dtype=object)
     slack_full = np.concatenate([slack, np.zeros(len(row_names) - n_eq)])
     with np.errstate(divide="ignore", invalid="ignore"):
-        pct = np.where(np.abs(b) > 0, 100.0 * np.abs(slack_full) / np.abs(b), np.where(slack_full == 0, 0.0, np.inf))
+        scale = np.where(np.abs(b) > 0, np.abs(b), gross)
+        pct = np.where(slack_full == 0, 0.0, 100.0 * np.abs(slack_full) / scale)
     return pd.DataFrame({"row": row_names, "kind": ["equilibrium"] * n_eq + ["coupling"] * (len(row_names) - n_eq),
                          "unit": unit, "equilibrant": b, "activity": activity, "residual": violation,
-                         "slack": slack_full, "slack_abs": np.abs(slack_full), "slack_pct": pct, "dual": dual})
+                         "slack": slack_full, "slack_abs": np.abs(slack_full), "slack_pct": pct, "dual": dual,
+                         "percent_of": np.where(np.abs(b) > 0, "equilibrant", "gross_row_flow")})
 
 
 def _cross_sum(points: np.ndarray, forces: np.ndarray) -> np.ndarray:
