@@ -1,0 +1,128 @@
+"""The thesis's qualitative results on the sample subject (boy11) and the studies."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from spinal.cli import main
+from spinal.commands.equilibrium import run_case
+from spinal.lp_io import read_study
+from spinal.subject import load_subject
+from solve.lp import EquilibriumModel, Options
+from tests.lp.checks import assert_equilibrium
+
+ROOT = Path(__file__).resolve().parents[2]
+SUBJECT = ROOT / "sample_data" / "boy11"
+STUDIES = SUBJECT / "studies"
+
+
+@pytest.fixture(scope="module")
+def subject():
+    return load_subject(SUBJECT)
+
+
+@pytest.fixture(scope="module")
+def model(subject):
+    return EquilibriumModel(subject.bodies, subject.landmarks, subject.muscles, subject.couplings)
+
+
+@pytest.fixture(scope="module")
+def flexion(subject, model):
+    return {c.name: run_case(c, subject, model) for c in read_study(STUDIES / "flexion.toml")}
+
+
+def _active(result, tol=1e-6):
+    mf = result.tables["muscle_forces"]
+    return set(mf.loc[mf["force_N"] > tol, "group"])
+
+
+def test_every_study_solve_is_in_equilibrium(flexion):
+    for runs in flexion.values():
+        for _, result in runs:
+            assert_equilibrium(result)
+
+
+def test_upright_symmetric(flexion):
+    result = dict(flexion["flexion_rw1"])[0]
+    f = result.tables["muscle_forces"].set_index("strand")["force_N"]
+    left = f[[s for s in f.index if s.endswith(".L")]]
+    right = f[[s[:-1] + "R" for s in left.index]]
+    assert np.abs(left.to_numpy() - right.to_numpy()).max() <= 1e-6 * f.max()
+
+
+def test_upright_compression_grows_from_t1_to_the_lumbar_levels(flexion):
+    r = dict(flexion["flexion_rw1"])[0].tables["reactions"].set_index("joint")["compression_N"]
+    upper = r[["T1/T2", "T2/T3", "T3/T4"]].mean()
+    lumbar = r[["L1/L2", "L2/L3", "L3/L4", "L4/L5", "L5/S1"]].mean()
+    assert r["T1/T2"] > 0 and lumbar > 2 * upper and r["L3/L4"] > r["T1/T2"]
+
+
+def test_dead_load_raises_total_muscle_force(flexion):
+    for step, result in flexion["flexion_rw1"]:
+        loaded = dict(flexion["flexion_rw1_dead_load"])[step]
+        assert loaded.strand_force_N.sum() > result.strand_force_N.sum()
+
+
+def test_forward_flexion_active_groups(flexion):
+    # thesis: multifidus, semispinalis, longissimus (and iliocostalis lumborum with weight 1)
+    active = set().union(*(_active(r) for _, r in flexion["flexion_rw1"]))
+    assert {"multifidus", "semispinalis"} <= active
+
+
+def test_scoliosis_objective_order(subject, model):
+    # thesis 7.3.2: halo-pelvic 25824 < Harrington 26124 < Milwaukee 30941 < none 34317
+    objective = {}
+    for case in read_study(STUDIES / "scoliosis.toml"):
+        (_, result), = run_case(case, subject, model)
+        assert_equilibrium(result)
+        objective[case.name] = result.objective
+    assert (objective["scoliosis_halo_pelvic"] < objective["scoliosis_harrington"]
+            < objective["scoliosis_milwaukee"] < objective["scoliosis"])
+
+
+def test_lateral_flexion_solves(subject, model):
+    (case,) = read_study(STUDIES / "lateral.toml")
+    for _, result in run_case(case, subject, model):
+        assert_equilibrium(result)
+
+
+def test_quadratic_criterion_on_the_sample(subject, model):
+    from spinal.commands.equilibrium import _geometry
+    from spinal.lp_io import read_poses
+    g = _geometry(model, subject, read_poses(SUBJECT / "postures" / "flexion.csv"), None, 2)
+    result = model.solve(g, Options(criterion="quadratic"))
+    assert_equilibrium(result)
+
+
+def test_mps_of_the_sample_reads_back(model, subject, tmp_path):
+    from solve.lp import solve_mps
+    from spinal.commands.equilibrium import _geometry
+    from spinal.lp_io import read_poses
+    g = _geometry(model, subject, read_poses(SUBJECT / "postures" / "flexion.csv"), None, 3)
+    options = Options(reaction_weight=2.5, flexion_fraction=0.75)
+    result = model.solve(g, options, dead_load_N=550.0)
+    back = solve_mps(model.write_mps(g, options, tmp_path / "flexion3.mps", dead_load_N=550.0))
+    assert abs(back.objective - result.objective) <= 1e-9 * abs(result.objective)
+
+
+def test_cli_writes_the_tables_and_known_reactions_round_trip(tmp_path, capsys):
+    posture = SUBJECT / "postures" / "flexion.csv"
+    out = tmp_path / "free"
+    assert main(["equilibrium", str(posture), "--subject", str(SUBJECT), "--step", "2", "--reaction-weight", "2.5",
+                 "--flexion-fraction", "0.5", "--dead-load-N", "550", "--mps", str(tmp_path / "m.mps"),
+                 "-o", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "multifidus" in printed and "status optimal" in printed
+    for name in ("muscle_forces.csv", "reactions.csv", "loads.csv", "residuals.csv", "summary.json"):
+        assert (out / name).is_file()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "optimal" and summary["max_residual"] <= 1e-6
+    out2 = tmp_path / "known"
+    assert main(["equilibrium", str(posture), "--subject", str(SUBJECT), "--step", "2", "--dead-load-N", "550",
+                 "--known-reactions", str(out / "reactions.csv"), "--slack", "-o", str(out2)]) == 0
+    s2 = json.loads((out2 / "summary.json").read_text())
+    assert s2["status"] == "optimal"
+    assert s2["largest_slack"] is None or s2["largest_slack"]["slack"] < 1e-4
+    assert abs(s2["total_muscle_force_N"] - summary["total_muscle_force_N"]) < 1e-3 * summary["total_muscle_force_N"]
