@@ -69,3 +69,19 @@ def test_output_columns_and_covariance(sample, tmp_path, capsys):
 def test_sample_files_are_small(sample):
     total = sum(p.stat().st_size for p in sample.rglob("*") if p.is_file())
     assert total < 1_000_000, total
+
+
+def test_y_parallax_check_on_corrected_sample_readings(sample, tmp_path, capsys):
+    readings = pd.read_csv(sample / "readings.csv", comment="#")
+    rng = np.random.default_rng(21)
+    shift = rng.choice([-1.0, 1.0], len(readings)) * 5 * np.sqrt(2) * 0.1  # 5 SD of the y-parallax
+    column = np.where(rng.random(len(readings)) < 0.5, "y1_mm", "y2_mm")
+    for name in ("y1_mm", "y2_mm"):
+        readings[name] = readings[name] + np.where(column == name, shift, 0.0)
+    readings.to_csv(tmp_path / "misread.csv", index=False, float_format="%.6f")
+    assert main(["reconstruct", str(tmp_path / "misread.csv"), "--setup", str(sample / "setup.toml"),
+                 "--fiducials", str(sample / "fiducials.csv"), "-o", str(tmp_path / "out.csv")]) == 0
+    warning = capsys.readouterr().err
+    flagged = int(warning.split("warning: ")[1].split(" reading(s)")[0])
+    print(f"flagged {flagged} of {len(readings)} injected 5-SD misreadings")
+    assert flagged >= 0.95 * len(readings)
