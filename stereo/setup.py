@@ -276,29 +276,8 @@ def _fmt(value) -> str:
 
 def setup_to_toml_text(setup: StereoSetup) -> str:
     """The commented TOML text of a set-up (read back by :meth:`StereoSetup.from_toml`)."""
-    out = ["# Stereo X-ray set-up (spinal, stage 1). Thesis ch. 5.5, eq. 5-4..5-6.", "",
-           "[stereo]",
-           f"base_shift_mm = {_fmt(setup.base_shift_mm)}  # b: tube shift between the exposures, mm (> 0)",
-           f"film_focus_mm = {_fmt(setup.film_focus_mm)}  # c: film to focus distance, mm (> 0)",
-           f"k1_mm = {_fmt(setup.k1_mm)}  # K1: film x of the foot of the mid-focus point, mm",
-           f"k2_mm = {_fmt(setup.k2_mm)}  # K2: film y of the foot of the mid-focus point, mm",
-           f"view = {_fmt(setup.view)}  # where the film is: AP, PA, lateral_L, lateral_R",
-           f"origin_mm = {_fmt(setup.origin_mm)}  # anatomical X, Y, Z of the film reference point O3, mm",
-           f"mode = {_fmt(setup.mode)}  # ideal (eq. 5-4..5-6) or projective (DLT + triangulation)",
-           "", "[readings]",
-           f"sigma_mm = {_fmt(setup.sigma_mm)}  # standard deviation of one film reading, mm",
-           "", "[checks]",
-           f"y_parallax_k_sigma = {_fmt(setup.y_parallax_k_sigma)}  # tolerance, in SDs of |y' - y''| (dimensionless)",
-           f"y_parallax_action = {_fmt(setup.y_parallax_action)}  # warn or fail"]
-    if setup.fiducials is not None:
-        fid = setup.fiducials
-        out += ["", "[fiducials]  # index marks fixed to the stand at the film plane",
-                f"transform = {_fmt(fid.transform)}  # similarity or affine",
-                f"ransac_threshold_mm = {_fmt(fid.ransac_threshold_mm)}  # RANSAC inlier distance, mm",
-                f"ids = {_fmt(list(fid.ids))}  # mark names",
-                f"x_mm = {_fmt(fid.nominal_mm[:, 0])}  # nominal film x, mm",
-                f"y_mm = {_fmt(fid.nominal_mm[:, 1])}  # nominal film y, mm"]
-    out += _distortion_lines(setup.distortion)
+    out = ["# Stereo X-ray set-up (spinal, stage 1). Thesis ch. 5.5, eq. 5-4..5-6.", ""]
+    out += _stereo_lines(setup) + _fiducial_lines(setup.fiducials) + _distortion_lines(setup.distortion)
     if setup.projection_matrices is not None:
         out += ["", "[projective]  # DLT projections, stereo frame (mm) -> film (mm), homogeneous 3x4, rows"]
         for key, matrix in zip(_PROJECTIVE_KEYS, setup.projection_matrices):
@@ -307,6 +286,33 @@ def setup_to_toml_text(setup: StereoSetup) -> str:
         out += ["", "[calibration]  # how the values above were fitted (information only)"]
         out += [f"{k} = {_fmt(v)}" for k, v in setup.calibration.items()]
     return "\n".join(out) + "\n"
+
+
+def _stereo_lines(setup: StereoSetup) -> list[str]:
+    return ["[stereo]",
+            f"base_shift_mm = {_fmt(setup.base_shift_mm)}  # b: tube shift between the exposures, mm (> 0)",
+            f"film_focus_mm = {_fmt(setup.film_focus_mm)}  # c: film to focus distance, mm (> 0)",
+            f"k1_mm = {_fmt(setup.k1_mm)}  # K1: film x of the foot of the mid-focus point, mm",
+            f"k2_mm = {_fmt(setup.k2_mm)}  # K2: film y of the foot of the mid-focus point, mm",
+            f"view = {_fmt(setup.view)}  # where the film is: AP, PA, lateral_L, lateral_R",
+            f"origin_mm = {_fmt(setup.origin_mm)}  # anatomical X, Y, Z of the film reference point O3, mm",
+            f"mode = {_fmt(setup.mode)}  # ideal (eq. 5-4..5-6) or projective (DLT + triangulation)",
+            "", "[readings]",
+            f"sigma_mm = {_fmt(setup.sigma_mm)}  # standard deviation of one film reading, mm",
+            "", "[checks]",
+            f"y_parallax_k_sigma = {_fmt(setup.y_parallax_k_sigma)}  # tolerance, in SDs of |y' - y''| (dimensionless)",
+            f"y_parallax_action = {_fmt(setup.y_parallax_action)}  # warn or fail"]
+
+
+def _fiducial_lines(fid: FiducialSet | None) -> list[str]:
+    if fid is None:
+        return []
+    return ["", "[fiducials]  # index marks fixed to the stand at the film plane",
+            f"transform = {_fmt(fid.transform)}  # similarity or affine",
+            f"ransac_threshold_mm = {_fmt(fid.ransac_threshold_mm)}  # RANSAC inlier distance, mm",
+            f"ids = {_fmt(list(fid.ids))}  # mark names",
+            f"x_mm = {_fmt(fid.nominal_mm[:, 0])}  # nominal film x, mm",
+            f"y_mm = {_fmt(fid.nominal_mm[:, 1])}  # nominal film y, mm"]
 
 
 def _distortion_lines(model) -> list[str]:

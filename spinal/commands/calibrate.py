@@ -29,7 +29,7 @@ def register(subparsers) -> None:
                         help="bead readings, mm: point, x1_mm, y1_mm, x2_mm, y2_mm (or point, x1_mm, y1_mm, px_mm[, py_mm])")
     parser.add_argument("--phantom", required=True, metavar="PHANTOM.csv",
                         help="bead positions in the phantom frame, mm: point, X_mm, Y_mm, Z_mm; required")
-    parser.add_argument("-o", "--output", required=True, metavar="SETUP.toml", help="calibrated set-up to write")
+    parser.add_argument("-o", "--output", required=True, metavar="SETUP.toml", help="calibrated set-up TOML to write (required)")
     parser.add_argument("--setup", metavar="START.toml", default=None,
                         help="starting set-up (values, view, origin, fiducials, distortion); default: "
                              "AP view with --base-shift-mm and --film-focus-mm")
@@ -62,10 +62,10 @@ def starting_setup(args) -> StereoSetup:
     return StereoSetup(args.base_shift_mm, args.film_focus_mm)
 
 
-def fit_distortion(args, setup: StereoSetup) -> StereoSetup:
-    """Calibrate the distortion model on the grid phantom (when given) and print its residuals."""
+def fit_distortion(args, setup: StereoSetup) -> tuple[StereoSetup, pd.DataFrame | None]:
+    """Calibrate the distortion model on the grid phantom (when given); print and return its residual map."""
     if args.grid is None:
-        return setup
+        return setup, None
     grid = read_grid(args.grid)
     nominal = grid[["x_nominal_mm", "y_nominal_mm"]].to_numpy(float)
     observed = grid[["x_mm", "y_mm"]].to_numpy(float)
@@ -78,11 +78,9 @@ def fit_distortion(args, setup: StereoSetup) -> StereoSetup:
     print(f"distortion ({args.distortion_model}) on {len(grid)} grid nodes: raw displacement RMS "
           f"{np.sqrt(np.mean(raw**2)):.3f} mm (max {raw.max():.3f}); residual RMS {fit.rms_mm:.4f} mm "
           f"(max {fit.max_mm:.4f})")
-    if args.grid_residuals:
-        frame = pd.DataFrame({"node": grid["node"], "x_mm": observed[:, 0], "y_mm": observed[:, 1],
-                              "dx_mm": fit.residuals_mm[:, 0], "dy_mm": fit.residuals_mm[:, 1]})
-        write_text_atomic(Path(args.grid_residuals), frame.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
-    return replace(setup, distortion=fit.model)
+    residual_map = pd.DataFrame({"node": grid["node"], "x_mm": observed[:, 0], "y_mm": observed[:, 1],
+                                 "dx_mm": fit.residuals_mm[:, 0], "dy_mm": fit.residuals_mm[:, 1]})
+    return replace(setup, distortion=fit.model), residual_map
 
 
 def phantom_registrations(args, setup: StereoSetup):
@@ -125,27 +123,26 @@ def general_mode(truth_stereo: np.ndarray, film: np.ndarray, ideal_points: np.nd
     return matrices, float(np.sqrt(np.mean(gap**2))), general
 
 
-def run(args) -> int:
-    setup = fit_distortion(args, starting_setup(args))
-    readings = read_readings(args.readings, id_columns=("point",))
-    phantom = read_phantom(args.phantom)
-    truth = match_phantom(readings, phantom)
-    pair = phantom_registrations(args, setup)
-    film = film_coordinates(correct_readings(readings.values, readings.mode, setup.distortion, pair), readings.mode)
-    n_parameters = len(GEOMETRY_NAMES) + 6 + (0 if pair else len(FILM2_NAMES))
+def fit_phantom(args, setup: StereoSetup, truth: np.ndarray, film: np.ndarray, fit_film2: bool):
+    """Checked least-squares calibration; InputError naming the file when the phantom cannot do it."""
+    n_parameters = len(GEOMETRY_NAMES) + 6 + (len(FILM2_NAMES) if fit_film2 else 0)
     if len(truth) < n_parameters:
         raise InputError(args.readings, "too few phantom points for the parameters",
                          expected=f"at least {n_parameters} points (b, c, K1, K2, 6 pose"
-                                  f"{'' if pair else ', 3 film-2 registration'} parameters)", found=len(truth))
+                                  f"{', 3 film-2 registration' if fit_film2 else ''} parameters)", found=len(truth))
     try:
-        result = calibrate_geometry(truth, film, setup.geometry, fit_film2=pair is None)
+        result = calibrate_geometry(truth, film, setup.geometry, fit_film2=fit_film2)
     except ValueError as exc:
         raise InputError(args.phantom, str(exc), column="X_mm, Y_mm, Z_mm") from None
     print_fit(result)
     if result.status != "ok":
         raise InputError(args.phantom, "calibration ill-conditioned: this phantom cannot separate the parameters",
                          expected="a phantom with depth and spread", found=f"condition {result.condition:.3g}")
-    film = correct_film2(film, np.array([result.values.get(n, 0.0) for n in FILM2_NAMES])) if pair is None else film
+    return result
+
+
+def validate_and_record(setup: StereoSetup, result, truth: np.ndarray, film: np.ndarray, source: str) -> StereoSetup:
+    """Print the phantom validation and the ideal-vs-general report; the fitted set-up with its record."""
     truth_stereo = result.phantom_in_stereo(truth)
     ideal, covariance = reconstruct(film, result.geometry, "digitised", setup.sigma_mm)
     report = validation_report(ideal, truth_stereo, covariance)
@@ -153,9 +150,23 @@ def run(args) -> int:
     matrices, gap_rms, _ = general_mode(truth_stereo, film, ideal)
     calibration = {n.replace("_mm", "_se_mm"): result.standard_errors[n] for n in GEOMETRY_NAMES}
     calibration.update(points=len(truth), reading_rms_mm=result.rms_mm, condition=result.condition,
-                       phantom_rms_3d_mm=report["rms_3d_mm"], ideal_vs_general_rms_mm=gap_rms,
-                       source=str(args.readings))
-    fitted = setup.with_geometry(result.geometry, projection_matrices=matrices, calibration=calibration)
+                       phantom_rms_3d_mm=report["rms_3d_mm"], ideal_vs_general_rms_mm=gap_rms, source=source)
+    return setup.with_geometry(result.geometry, projection_matrices=matrices, calibration=calibration)
+
+
+def run(args) -> int:
+    setup, residual_map = fit_distortion(args, starting_setup(args))
+    readings = read_readings(args.readings, id_columns=("point",))
+    truth = match_phantom(readings, read_phantom(args.phantom))
+    pair = phantom_registrations(args, setup)
+    film = film_coordinates(correct_readings(readings.values, readings.mode, setup.distortion, pair), readings.mode)
+    result = fit_phantom(args, setup, truth, film, fit_film2=pair is None)
+    if pair is None:
+        film = correct_film2(film, np.array([result.values[n] for n in FILM2_NAMES]))
+    fitted = validate_and_record(setup, result, truth, film, str(args.readings))
     write_text_atomic(Path(args.output), setup_to_toml_text(fitted))
+    if residual_map is not None and args.grid_residuals:
+        write_text_atomic(Path(args.grid_residuals),
+                          residual_map.to_csv(index=False, float_format="%.6g", lineterminator="\n"))
     print(f"wrote {args.output}")
     return 0

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
                         help="index-mark readings, mm: [posture,] film, mark, x_mm, y_mm; "
                              "default: none (no registration)")
     parser.add_argument("-o", "--output", required=True, metavar="LANDMARKS.csv",
-                        help="output: posture, landmark, X_mm, Y_mm, Z_mm, 6 covariance terms (mm^2), y_parallax_mm")
+                        help="output (required): posture, landmark, X_mm, Y_mm, Z_mm, 6 covariance terms (mm^2), y_parallax_mm")
     parser.set_defaults(func=run)
 
 
