@@ -119,6 +119,14 @@ def test_cli_writes_the_tables_and_known_reactions_round_trip(tmp_path, capsys):
         assert (out / name).is_file()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "optimal" and summary["max_residual"] <= 1e-6
+    # the independent check, from the written files alone
+    import pandas as pd
+    from solve.lp import check_tables
+    mf, re, lo = (pd.read_csv(out / f) for f in ("muscle_forces.csv", "reactions.csv", "loads.csv"))
+    net = check_tables(mf, re, lo)
+    largest = np.abs(lo[["Fx_N", "Fy_N", "Fz_N"]].to_numpy()).max()
+    assert np.abs(net[["Fx_N", "Fy_N", "Fz_N"]].to_numpy()).max() <= 1e-6 * largest
+    assert np.abs(net[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]].to_numpy()).max() <= 1e-6 * largest * 500
     out2 = tmp_path / "known"
     assert main(["equilibrium", str(posture), "--subject", str(SUBJECT), "--step", "2", "--dead-load-N", "550",
                  "--known-reactions", str(out / "reactions.csv"), "--slack", "-o", str(out2)]) == 0
