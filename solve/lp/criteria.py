@@ -65,6 +65,9 @@ class Options:
     moment_area_mm2 : reserve-actuator area of a joint moment (minmax, quadratic)
     tie_break : weight of the summed intensities in minmax
     slack_weight : None -> no slack columns; else the 10.5 slack with this weight per N
+    head_moments_by_muscles : thesis KL1-2 (MJJ2 lines 98-108, 595-598): the head's moments about
+        T1 (local X and Z) are balanced by the strands that reach it, i.e. the head/T1 joint
+        carries no Mx, Mz (its My stays free: the thesis wrote no equation about the local Y axis)
     """
 
     criterion: str = "linear"
@@ -75,6 +78,7 @@ class Options:
     moment_area_mm2: float = 100.0
     tie_break: float = 1e-3
     slack_weight: float | None = None
+    head_moments_by_muscles: bool = False
 
     def __post_init__(self):
         if self.criterion not in CRITERIA:
@@ -172,6 +176,11 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
     col_upper = np.full(n, INF)
     if options.max_stress_N_per_mm2 is not None:
         col_upper[:S] = layout.strand_pcsa_mm2 * options.max_stress_N_per_mm2
+    if options.head_moments_by_muscles:
+        for j in np.flatnonzero(layout.joint_is_head):
+            for c in (3, 5):  # KL1-2: Mx and Mz of the head/T1 joint held at zero
+                k = layout.reaction_column(int(j), c, +1)
+                col_upper[k] = col_upper[k + 1] = 0.0
     if known_reactions is not None:
         known = np.asarray(known_reactions, float)
         if known.shape != (layout.n_joints, 6) or not np.isfinite(known).all():

@@ -43,6 +43,8 @@ def register(subparsers) -> None:
     p.add_argument("--slack", action="store_true", help="add a slack per equation (thesis 10.5); default off")
     p.add_argument("--slack-weight", type=float, default=DEFAULT_SLACK_WEIGHT,
                    help=f"objective weight of the slack, per N (per N on the 15 mm arm for moments); default {DEFAULT_SLACK_WEIGHT:g}")
+    p.add_argument("--head-moments-by-muscles", action="store_true",
+                   help="thesis KL1-2: the head/T1 joint carries no Mx, Mz; strands to the head balance them; default off")
     p.add_argument("--iis", action="store_true", help="on an infeasible model, list HiGHS's irreducible infeasible subset")
     p.add_argument("--dead-load-N", type=float, default=0.0, help="dead load carried by the arms, N (thesis: 550); default 0")
     p.add_argument("--appliances", help="appliance forces CSV (brace pads, halo-pelvic, Harrington rod; N)")
@@ -54,12 +56,13 @@ def register(subparsers) -> None:
 
 
 def _options(criterion: str, reaction_weight: float, moment_weight: float | None, fraction: float,
-             slack_weight: float | None, max_stress: float | None) -> Options:
+             slack_weight: float | None, max_stress: float | None, head_by_muscles: bool = False) -> Options:
     if criterion not in CRITERIA:
         raise InputError(None, "unknown criterion", key="--criterion", expected=" or ".join(CRITERIA), found=criterion)
     try:
         options = Options(criterion=criterion, reaction_weight=reaction_weight, moment_weight_value=moment_weight,
-                          flexion_fraction=fraction, slack_weight=slack_weight, max_stress_N_per_mm2=max_stress)
+                          flexion_fraction=fraction, slack_weight=slack_weight, max_stress_N_per_mm2=max_stress,
+                          head_moments_by_muscles=head_by_muscles)
         options.moment_weight()
     except ValueError as exc:
         raise InputError(None, str(exc)) from None
@@ -170,7 +173,7 @@ def run(args) -> int:
     if args.step is None:
         raise InputError(None, "missing option", key="--step", expected="a step number (0 = upright)")
     options = _options(args.criterion, args.reaction_weight, args.moment_weight, args.flexion_fraction,
-                       args.slack_weight if args.slack else None, args.max_stress)
+                       args.slack_weight if args.slack else None, args.max_stress, args.head_moments_by_muscles)
     if args.mps and not str(args.mps).lower().endswith(".mps"):
         raise InputError(None, "MPS file name", key="--mps", expected="a name ending .mps", found=args.mps)
     model = EquilibriumModel(subject.bodies, subject.landmarks, subject.muscles, subject.couplings)

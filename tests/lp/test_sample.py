@@ -134,3 +134,16 @@ def test_cli_writes_the_tables_and_known_reactions_round_trip(tmp_path, capsys):
     assert s2["status"] == "optimal"
     assert s2["largest_slack"] is None or s2["largest_slack"]["slack"] < 1e-4
     assert abs(s2["total_muscle_force_N"] - summary["total_muscle_force_N"]) < 1e-3 * summary["total_muscle_force_N"]
+
+
+def test_head_moments_by_muscles_infeasible_in_lateral_flexion_is_a_status(tmp_path, capsys):
+    # thesis KL1-2 on this subject: strands to the head cannot hold its lateral tilt -> infeasible,
+    # reported as a status with the IIS (exit 1), not an exception; upright it solves
+    posture = SUBJECT / "postures" / "lateral.csv"
+    base = ["equilibrium", str(posture), "--subject", str(SUBJECT), "--head-moments-by-muscles", "--iis"]
+    assert main(base + ["--step", "0", "-o", str(tmp_path / "up")]) == 0
+    assert main(base + ["--step", "1", "-o", str(tmp_path / "bent")]) == 1
+    printed = capsys.readouterr().out
+    assert "status infeasible" in printed and "irreducible infeasible subset" in printed
+    summary = json.loads((tmp_path / "bent" / "summary.json").read_text())
+    assert summary["status"] == "infeasible" and any(r.startswith("head.") for r in summary["iis_rows"])
