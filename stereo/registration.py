@@ -91,7 +91,15 @@ def fit_registration(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str
     if matrix is None:
         raise ValueError(f"fiducials: no {transform} transform found (marks degenerate or all outliers)")
     inliers = inliers.ravel().astype(bool)
-    matrix = least_squares_transform(read_xy[inliers], nominal_xy[inliers], transform)
+    for _ in range(5):  # polish: refit on the inliers, re-select them with the refitted transform
+        matrix = least_squares_transform(read_xy[inliers], nominal_xy[inliers], transform)
+        distances = np.linalg.norm(apply_transform(matrix, read_xy) - nominal_xy, axis=1)
+        selected = distances <= ransac_threshold_mm
+        if selected.sum() < _MIN_MARKS[transform] or np.array_equal(selected, inliers):
+            break
+        inliers = selected
+    else:
+        matrix = least_squares_transform(read_xy[inliers], nominal_xy[inliers], transform)
     residuals = apply_transform(matrix, read_xy) - nominal_xy
     rms = float(np.sqrt(np.mean(np.sum(residuals[inliers] ** 2, axis=1))))
     return Registration(matrix, inliers, residuals, rms)

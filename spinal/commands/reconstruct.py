@@ -134,9 +134,11 @@ def run(args) -> int:
         gap = np.linalg.norm(reconstruct_corrected(corrected, readings.mode, other, sigma)[0] - points, axis=1)
         print(f"ideal vs general (DLT) reconstruction: RMS difference {np.sqrt(np.mean(gap**2)):.3f} mm, "
               f"max {gap.max():.3f} mm")
-    if registrations:
-        worst = max(max(r.rms_mm for r in pair) for pair in registrations.values())
-        print(f"registration: {len(registrations)} posture(s), worst fiducial RMS residual {worst:.3f} mm")
+    for posture, pair in (registrations or {}).items():
+        for film, reg in zip((1, 2), pair):
+            print(f"registration {posture} film {film}: rotation {reg.rotation_deg:+.3f} deg, shift "
+                  f"({reg.matrix[0, 2]:+.3f}, {reg.matrix[1, 2]:+.3f}) mm; fiducial RMS residual {reg.rms_mm:.3f} mm, "
+                  f"{int(reg.inliers.sum())}/{len(reg.inliers)} inliers")
     sd = np.sqrt(np.diagonal(covariance, axis1=1, axis2=2))
     print(f"reconstructed {len(points)} points ({readings.mode} readings, {setup.mode} model) -> {output}; "
           f"median SD X {np.median(sd[:, 0]):.3f}, Y {np.median(sd[:, 1]):.3f}, Z {np.median(sd[:, 2]):.3f} mm")

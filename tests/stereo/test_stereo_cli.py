@@ -69,6 +69,15 @@ def calibrate_args(d):
             str(d / "setup_start.toml"), "--fiducials", str(d / "phantom_fiducials.csv"), "-o", str(d / "out.csv")]
 
 
+def calibrate_grid_args(d):
+    return calibrate_args(d) + ["--grid", str(d / "grid.csv"), "--grid-residuals", str(d / "out.csv")]
+
+
+def duplicate_phantom_point(d):
+    path = d / "phantom.csv"
+    path.write_text(path.read_text() + data_line(path, 2) + "\n")
+
+
 def collinear_phantom(d):
     lines = (d / "phantom.csv").read_text().splitlines(keepends=True)
     out, k = [], 0
@@ -146,6 +155,11 @@ CASES = {
     "phantom fiducial missing on one film": (lambda d: (d / "phantom_fiducials.csv").write_text("".join(
         line for line in (d / "phantom_fiducials.csv").read_text().splitlines(keepends=True) if not line.startswith("1,F03,"))),
         calibrate_args, "phantom_fiducials.csv", "column 'mark'"),
+    "duplicate phantom point": (duplicate_phantom_point, calibrate_args, "phantom.csv", "column 'point'"),
+    "text in a grid reading": (lambda d: edit_cell(d / "grid.csv", 10, "y_mm", "twelve"), calibrate_grid_args,
+                               "grid.csv", "row 10 (line"),
+    "grid missing a column": (lambda d: drop_column(d / "grid.csv", "x_nominal_mm"), calibrate_grid_args,
+                              "grid.csv", "column 'x_nominal_mm'"),
 }
 
 
