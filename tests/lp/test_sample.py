@@ -147,3 +147,44 @@ def test_head_moments_by_muscles_infeasible_in_lateral_flexion_is_a_status(tmp_p
     assert "status infeasible" in printed and "irreducible infeasible subset" in printed
     summary = json.loads((tmp_path / "bent" / "summary.json").read_text())
     assert summary["status"] == "infeasible" and any(r.startswith("head.") for r in summary["iis_rows"])
+
+
+def test_lateral_flexion_iliocostalis_on_the_convex_side(subject, model):
+    # thesis 7.3.2: iliocostalis (and quadratus lumborum) mainly on the convex side.  The posture
+    # bends towards the side T1 moves to; the convex side is the other one.
+    (case,) = read_study(STUDIES / "lateral.toml")
+    (_, upright), (_, bent) = run_case(case, subject, model)
+    t1 = bent.tables["reactions"].set_index("superior_body").loc["T1", "X_mm"]
+    t1_up = upright.tables["reactions"].set_index("superior_body").loc["T1", "X_mm"]
+    convex = "R" if t1 > t1_up else "L"
+    mf = bent.tables["muscle_forces"]
+    ilio = mf[mf["group"].str.startswith("iliocostalis")].groupby("side")["force_N"].sum()
+    assert ilio[convex] > ilio.drop(convex).sum()
+
+
+def test_geometry_stage_node_folder(tmp_path, subject):
+    # a node set folder (primary_nodes.csv with angles, secondary_nodes.csv) gives the same
+    # result as the posture file it was made from
+    import pandas as pd
+    from solve.lp.loads import quaternion_matrices
+    poses = pd.read_csv(SUBJECT / "postures" / "flexion.csv", comment="#")
+    poses = poses[poses["step"] == 2].copy()
+    for c in ("alpha_rad", "beta_rad", "gamma_rad"):
+        poses[c] = 0.0
+    nodes = tmp_path / "nodes"
+    nodes.mkdir()
+    poses.to_csv(nodes / "primary_nodes.csv", index=False)
+    by_body = poses.set_index("body")
+    lm = subject.landmarks
+    rot = quaternion_matrices(by_body.loc[lm["body"], ["qw", "qx", "qy", "qz"]].to_numpy(float))
+    world = np.einsum("lij,lj->li", rot, lm[["x_mm", "y_mm", "z_mm"]].to_numpy(float)) + \
+        by_body.loc[lm["body"], ["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+    secondary = pd.DataFrame({"step": 2, "landmark": lm["landmark"], "body": lm["body"],
+                              "X_mm": world[:, 0], "Y_mm": world[:, 1], "Z_mm": world[:, 2]})
+    secondary.to_csv(nodes / "secondary_nodes.csv", index=False)
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["equilibrium", str(nodes), "--subject", str(SUBJECT), "--step", "2", "-o", str(a)]) == 0
+    assert main(["equilibrium", str(SUBJECT / "postures" / "flexion.csv"), "--subject", str(SUBJECT),
+                 "--step", "2", "-o", str(b)]) == 0
+    fa, fb = (pd.read_csv(p / "muscle_forces.csv")["force_N"].to_numpy() for p in (a, b))
+    np.testing.assert_allclose(fa, fb, atol=1e-6)
