@@ -38,6 +38,11 @@ class EquilibriumModel:
         self.weight_N, self.com_mm = body_mass_arrays(bodies)
         self.solver = HighsSolver(warm_start=warm_start)
 
+    @classmethod
+    def from_subject(cls, subject, warm_start: bool = True) -> "EquilibriumModel":
+        """From any object with ``bodies, landmarks, muscles, couplings`` DataFrames (spinal's Subject)."""
+        return cls(subject.bodies, subject.landmarks, subject.muscles, subject.couplings, warm_start)
+
     def loads(self, geometry: Geometry, dead_load_N: float = 0.0, appliances: pd.DataFrame | None = None,
               dead_load_bodies: tuple[str, ...] = DEAD_LOAD_BODIES) -> Loads:
         """Weights, dead load and appliance forces of a posture (:mod:`solve.lp.loads`)."""

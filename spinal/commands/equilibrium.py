@@ -40,6 +40,8 @@ def register(subparsers) -> None:
     p.add_argument("--flexion-fraction", type=float, default=0.0,
                    help="0 upright .. 1 full flexion, for the moment-weight schedule (dimensionless); default 0")
     p.add_argument("--known-reactions", help="reactions.csv with the joint reactions (MJJ4 mode: muscles only)")
+    p.add_argument("--reaction-change", help="reactions.csv-format changes (structural analysis, ch. 9) added to "
+                   "--known-reactions: upright + change, moments moved to the known table's points (N, N mm)")
     p.add_argument("--slack", action="store_true", help="add a slack per equation (thesis 10.5); default off")
     p.add_argument("--slack-weight", type=float, default=DEFAULT_SLACK_WEIGHT,
                    help=f"objective weight of the slack, per N (per N on the 15 mm arm for moments); default {DEFAULT_SLACK_WEIGHT:g}")
@@ -67,6 +69,18 @@ def _options(criterion: str, reaction_weight: float, moment_weight: float | None
     except ValueError as exc:
         raise InputError(None, str(exc)) from None
     return options
+
+
+def add_reaction_change(known: pd.DataFrame, change: pd.DataFrame) -> pd.DataFrame:
+    """known + change per joint; the change's moment is moved to the known table's point first
+    (M at P = M_change + (P_change - P) x F_change)."""
+    out = known.copy()
+    f = change[["Fx_N", "Fy_N", "Fz_N"]].to_numpy(float)
+    shift = cross(change[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float) - known[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float), f)
+    out[["Fx_N", "Fy_N", "Fz_N"]] = known[["Fx_N", "Fy_N", "Fz_N"]].to_numpy(float) + f
+    out[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]] = (known[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]].to_numpy(float)
+                                           + change[["Mx_Nmm", "My_Nmm", "Mz_Nmm"]].to_numpy(float) + shift)
+    return out
 
 
 def shifted_known_reactions(model: EquilibriumModel, geometry, table: pd.DataFrame) -> np.ndarray:
@@ -180,6 +194,11 @@ def run(args) -> int:
     poses, secondary = read_node_source(args.nodes)
     appliances = None if args.appliances is None else read_appliances(args.appliances)
     known = None if args.known_reactions is None else read_known_reactions(args.known_reactions, model.layout.joint_names)
+    if args.reaction_change is not None:
+        if known is None:
+            raise InputError(None, "a reaction change needs the reactions it changes", key="--reaction-change",
+                             expected="--known-reactions as well")
+        known = add_reaction_change(known, read_known_reactions(args.reaction_change, model.layout.joint_names))
     result = solve_step(model, subject, poses, secondary, args.step, options, dead_load_N=args.dead_load_N,
                         appliances=appliances, known=known, iis=args.iis, mps=args.mps)
     write_outputs(result, Path(args.output), {"step": args.step})

@@ -188,3 +188,31 @@ def test_geometry_stage_node_folder(tmp_path, subject):
                  "--step", "2", "-o", str(b)]) == 0
     fa, fb = (pd.read_csv(p / "muscle_forces.csv")["force_N"].to_numpy() for p in (a, b))
     np.testing.assert_allclose(fa, fb, atol=1e-6)
+
+
+def test_known_reactions_plus_a_change(tmp_path):
+    # MJJ4 flow: upright reactions + a change (as the structural analysis returns it, at another
+    # point). A zero change reproduces the upright muscles; 30 N of extra compression at L3/L4 does not
+    # balance with muscles alone -> infeasible, and with --slack the largest slack is at L3 or L4.
+    import pandas as pd
+    posture, subj = str(SUBJECT / "postures" / "flexion.csv"), str(SUBJECT)
+    up = tmp_path / "up"
+    assert main(["equilibrium", posture, "--subject", subj, "--step", "0", "-o", str(up)]) == 0
+    reactions = pd.read_csv(up / "reactions.csv")
+    change = reactions[["joint", "superior_body", "inferior_body", "X_mm", "Y_mm", "Z_mm"]].copy()
+    change[["X_mm", "Y_mm", "Z_mm"]] += 7.0
+    for c in ("Fx_N", "Fy_N", "Fz_N", "Mx_Nmm", "My_Nmm", "Mz_Nmm"):
+        change[c] = 0.0
+    change.to_csv(tmp_path / "zero.csv", index=False)
+    base = ["equilibrium", posture, "--subject", subj, "--step", "0", "--known-reactions", str(up / "reactions.csv")]
+    assert main(base + ["--reaction-change", str(tmp_path / "zero.csv"), "-o", str(tmp_path / "same")]) == 0
+    np.testing.assert_allclose(pd.read_csv(tmp_path / "same" / "muscle_forces.csv")["force_N"],
+                               pd.read_csv(up / "muscle_forces.csv")["force_N"], atol=1e-6)
+    k = int(np.flatnonzero(change["joint"] == "L3/L4")[0])
+    change.loc[k, "Fy_N"] = 30.0
+    change.to_csv(tmp_path / "more.csv", index=False)
+    assert main(base + ["--reaction-change", str(tmp_path / "more.csv"), "-o", str(tmp_path / "bad")]) == 1
+    assert main(base + ["--reaction-change", str(tmp_path / "more.csv"), "--slack", "-o", str(tmp_path / "slack")]) == 0
+    summary = json.loads((tmp_path / "slack" / "summary.json").read_text())
+    assert summary["largest_slack"]["row"].split(".")[0] in ("L3", "L4")
+    assert summary["largest_slack"]["slack"] > 1.0
