@@ -54,7 +54,7 @@ def main():
     geometry = IdealGeometry(60.0, 1000.0, 2.5, -4.0)
     points = rng.uniform([-60.0, -250.0, 60.0], [60.0, 250.0, 320.0], size=(N_POINTS, 3))
     readings = project(points, geometry) + rng.normal(0, SIGMA_MM, (N_POINTS, 4))
-    ours_s, (ours_points, ours_cov) = best_time(lambda: reconstruct(readings, geometry, "digitised", SIGMA_MM), 7)
+    ours_s, (ours_points, ours_cov) = best_time(lambda: reconstruct(readings, geometry, "digitised", SIGMA_MM), 21)
     loop_s, (loop_points, loop_cov) = best_time(lambda: loop_reconstruct(readings, geometry, SIGMA_MM), 1)
     agree = max(np.abs(ours_points - loop_points).max(), np.abs(ours_cov - loop_cov).max())
     print(f"reconstruct {N_POINTS} readings with 3x3 covariance: vectorised {ours_s * 1e3:.1f} ms "

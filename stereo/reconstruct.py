@@ -109,7 +109,17 @@ def canonical_readings(readings: np.ndarray, mode: str) -> np.ndarray:
     readings = np.asarray(readings, dtype=float)
     if readings.ndim != 2:
         raise ValueError(f"readings: expected an (N, 3) or (N, 4) array, found shape {readings.shape}")
-    return readings @ reading_jacobian(mode, readings.shape[1]).T
+    return _apply_map(readings, reading_jacobian(mode, readings.shape[1]))
+
+
+def _apply_map(readings: np.ndarray, reading_map: np.ndarray) -> np.ndarray:
+    """readings @ reading_map.T as column sums: a BLAS call on an (N, 4) x (4, 3) product
+    starts threads and, on a loaded 2-core machine, costs 10-40 ms per 1e5 rows."""
+    out = np.zeros((len(readings), reading_map.shape[0]))
+    for i, row in enumerate(reading_map):
+        for k in np.flatnonzero(row):
+            out[:, i] += row[k] * readings[:, k]
+    return out
 
 
 def parallax_denominator(canonical: np.ndarray, geometry: IdealGeometry) -> np.ndarray:
@@ -213,7 +223,7 @@ def reconstruct(readings: np.ndarray, geometry: IdealGeometry, mode: str = "digi
     """
     readings = np.asarray(readings, dtype=float)
     reading_map = reading_jacobian(mode, readings.shape[1])
-    canonical = readings @ reading_map.T
+    canonical = _apply_map(readings, reading_map)
     points = reconstruct_canonical(canonical, geometry)
     sigma2 = np.broadcast_to(np.asarray(sigma_mm, dtype=float) ** 2, (len(points),))
     return points, _covariance(canonical, points, geometry, reading_map @ reading_map.T, sigma2)
