@@ -145,10 +145,6 @@ class Layout:
         return self.n_strands + 12 * joint + 2 * component + (0 if sign > 0 else 1)
 
 
-def _index(names: pd.Series) -> dict[str, int]:
-    return {str(n): i for i, n in enumerate(names)}
-
-
 def _bodies(bodies: pd.DataFrame) -> tuple[tuple[str, ...], tuple[str, ...], np.ndarray]:
     names = tuple(str(b) for b in bodies["body"])
     kinds = tuple(str(k) for k in bodies["kind"])

@@ -169,8 +169,7 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
     -------
     LinearProgram with columns [strands, reactions, (t), (slack z+, z- per equilibrium row)]
     """
-    m_eq, n = layout.n_equilibrium_rows, layout.n_columns
-    S = layout.n_strands
+    n, S = layout.n_columns, layout.n_strands
     cost = _costs(layout, options)
     col_lower = np.zeros(n)
     col_upper = np.full(n, INF)
