@@ -1,0 +1,251 @@
+"""``spinal nodes``: reconstructed landmarks -> primary and secondary node sets per step (geometry stage)."""
+
+from __future__ import annotations
+
+import re
+import sys
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.nodes import MODES, BodyModel, NodeInputError, NodeSets, body_model, build_node_sets
+from geometry.nodes import consistency_table, primary_table, secondary_table
+from geometry.pose import FitStatus
+from geometry.rotations import quaternion_to_matrix
+from spinal.errors import InputError
+from spinal.landmarks_io import LandmarkReadings, read_landmarks, readings_error
+from spinal.nodes_io import write_node_tables
+from spinal.tables import Column, read_table, row_error
+
+UPRIGHT_LABEL = "upright"
+QUATERNION_TOLERANCE = 1e-6  # |q| may differ from 1 by this much (then normalised)
+
+
+def register(subparsers) -> None:
+    """Add the ``nodes`` subcommand."""
+    parser = subparsers.add_parser(
+        "nodes", help="landmarks -> primary/secondary node sets per step, increments, consistency check",
+        description="Fit each vertebra's pose to its reconstructed landmarks (weighted rigid fit with 6x6 "
+                    "covariance), register every posture on the fixed sacrum and pelvis, split the movement "
+                    "into steps (SO(3) interpolation of each level's relative motion), check rigid-body "
+                    "consistency between postures, and write primary.csv, secondary.csv, consistency.csv.")
+    parser.add_argument("landmarks", metavar="LANDMARKS.csv",
+                        help="reconstructed landmarks from `spinal reconstruct` (posture, landmark, X_mm, Y_mm, "
+                             "Z_mm, six covariance terms in mm^2, y_parallax_mm)")
+    parser.add_argument("--subject", required=True, metavar="SUBJECT_DIR",
+                        help="subject folder (docs/subject_schema.md); required")
+    parser.add_argument("--steps", type=int, default=None, metavar="N",
+                        help="final step n: the movement from upright (step 0) to the final posture is split into n "
+                             "increments (thesis: 1, 3, 4; a whole number >= 1). Default: the largest step number "
+                             "in the posture labels, or 1")
+    parser.add_argument("--upright", metavar="LABEL", default=None,
+                        help="posture label of the upright readings (step 0); with --final, only these two postures "
+                             "are used. Default: the label 'upright' or one ending in 0 (e.g. flexion.0)")
+    parser.add_argument("--final", metavar="LABEL", default=None,
+                        help="posture label of the final readings (step n). Default: every posture label ending "
+                             "in a number k is step k; one label without a number is step n")
+    parser.add_argument("--poses", metavar="POSTURE.csv", default=None,
+                        help="prescribed primary nodes per step (step, body, X_mm, Y_mm, Z_mm, qw, qx, qy, qz; "
+                             "e.g. SUBJECT_DIR/postures/flexion.csv), for --mode primary or mixed. Default: none")
+    parser.add_argument("--mode", choices=MODES, default=None,
+                        help="pose source: landmarks (fit every body), primary (prescribed poses only, thesis MJJ3), "
+                             "mixed (fit where a body has >= 3 usable landmarks, prescribed otherwise). "
+                             "Default: mixed with --poses, landmarks without")
+    parser.add_argument("-o", "--output", required=True, metavar="NODES_DIR",
+                        help="output folder (required): primary.csv, secondary.csv, consistency.csv; each file is "
+                             "replaced only when everything succeeded")
+    parser.set_defaults(func=run)
+
+
+@dataclass(frozen=True)
+class PostureSteps:
+    """Measured postures used, in reading order: indices into the readings, their steps and the final step."""
+
+    indices: tuple
+    steps: tuple
+    final_step: int
+
+
+def _trailing_number(label: str) -> int | None:
+    if label.lower() == UPRIGHT_LABEL:
+        return 0
+    match = re.search(r"(\d+)$", label)
+    return int(match.group(1)) if match else None
+
+
+def posture_steps(readings: LandmarkReadings, upright: str | None, final: str | None,
+                  steps: int | None) -> PostureSteps:
+    """Map posture labels to steps (see the --upright/--final/--steps help); InputError on conflicts."""
+    path = readings.frame.attrs.get("path")
+    labels = readings.postures
+    if steps is not None and steps < 1:
+        raise InputError(None, "bad option", key="--steps", expected="a whole number >= 1", found=steps)
+    if upright is not None or final is not None:
+        chosen = []
+        for option, label in (("--upright", upright), ("--final", final)):
+            if label is None:
+                continue
+            if label not in labels:
+                raise InputError(path, f"posture {label!r} of {option} not in the file", column="posture",
+                                 expected="one of " + ", ".join(labels), found=label)
+            chosen.append(labels.index(label))
+        final_step = steps or 1
+        numbers = ([0] if upright is not None else []) + ([final_step] if final is not None else [])
+        return PostureSteps(tuple(chosen), tuple(numbers), final_step)
+    numbers = [_trailing_number(label) for label in labels]
+    unnumbered = [k for k, n in enumerate(numbers) if n is None]
+    if len(unnumbered) > 1:
+        raise readings_error(readings, unnumbered[1], None, "posture", "more than one posture without a step number",
+                             expected="labels ending in their step number (e.g. flexion.2), at most one without",
+                             found=labels[unnumbered[1]])
+    largest = max([n for n in numbers if n is not None], default=0)
+    if unnumbered:
+        final_step = steps or max(largest, 1)
+        if final_step <= largest and largest > 0:
+            raise readings_error(readings, unnumbered[0], None, "posture", "final posture without a step number",
+                                 expected=f"--steps greater than the numbered steps (largest {largest})",
+                                 found=labels[unnumbered[0]])
+        numbers[unnumbered[0]] = final_step
+    else:
+        final_step = largest if steps is None else steps
+        if steps is not None and steps != largest:
+            raise InputError(path, "--steps disagrees with the posture labels", key="--steps",
+                             expected=f"{largest} (the largest step number in column 'posture') or no --steps",
+                             found=steps)
+    seen = {}
+    for k, n in enumerate(numbers):
+        if n in seen:
+            raise readings_error(readings, k, None, "posture", "two postures for one step",
+                                 expected=f"one posture per step (step {n} is also {labels[seen[n]]!r})",
+                                 found=labels[k])
+        seen[n] = k
+    return PostureSteps(tuple(range(len(labels))), tuple(numbers), max(final_step, 0))
+
+
+POSE_COLUMNS = (Column("step", "int", minimum=0), Column("body", "str"), Column("X_mm"), Column("Y_mm"),
+                Column("Z_mm"), Column("qw"), Column("qx"), Column("qy"), Column("qz"))
+
+
+def read_prescribed(path: str, model: BodyModel) -> dict:
+    """Prescribed primary nodes per step: dict step -> (rotation (B, 3, 3), translation (B, 3)), NaN where not given."""
+    frame = read_table(path, [Column("body", "str", choices=model.bodies) if c.name == "body" else c
+                              for c in POSE_COLUMNS], key=("step", "body"))
+    quat = frame[["qw", "qx", "qy", "qz"]].to_numpy(dtype=float)
+    norm = np.linalg.norm(quat, axis=1)
+    bad = np.flatnonzero(np.abs(norm - 1) > QUATERNION_TOLERANCE)
+    if bad.size:
+        raise row_error(frame, int(bad[0]), "qw", "not a unit quaternion",
+                        expected=f"|q| = 1 within {QUATERNION_TOLERANCE:g}", found=f"|q| = {norm[bad[0]]:.9g}")
+    rotation = quaternion_to_matrix(quat)
+    translation = frame[["X_mm", "Y_mm", "Z_mm"]].to_numpy(dtype=float)
+    index = {b: i for i, b in enumerate(model.bodies)}
+    out = {}
+    for step in sorted(set(int(s) for s in frame["step"])):
+        rows = np.flatnonzero(frame["step"].to_numpy() == step)
+        r, t = np.full((len(model.bodies), 3, 3), np.nan), np.full((len(model.bodies), 3), np.nan)
+        where = [index[b] for b in frame["body"].iloc[rows]]
+        r[where], t[where] = rotation[rows], translation[rows]
+        out[step] = (r, t)
+    return out
+
+
+def translate_error(error: NodeInputError, readings: LandmarkReadings, chosen: PostureSteps, args) -> InputError:
+    """A one-line InputError naming file, row and column for a geometry NodeInputError."""
+    path = readings.frame.attrs.get("path")
+    if error.kind == "no_step0":
+        return InputError(path, "no step 0 (upright posture)", column="posture",
+                          expected="a posture labelled 'upright' or ending in 0, or --upright LABEL",
+                          found=", ".join(readings.postures))
+    if error.posture is None:
+        return InputError(args.poses or path, str(error), column="step" if args.poses else "posture")
+    k = chosen.indices[error.posture]
+    read = [i for i in error.landmarks if readings.rows[k, i] >= 0]
+    hint = " (give --poses with --mode mixed for a prescribed primary node)" if error.kind == "too_few" else ""
+    return readings_error(readings, k, read[0] if read else None, "landmark",
+                          f"posture {readings.postures[k]}: {error}{hint}")
+
+
+def collinear_warnings(nodes: NodeSets, labels) -> list[str]:
+    """Warnings for bodies whose landmarks are nearly collinear."""
+    if nodes.fits is None:
+        return []
+    out = []
+    for k, b in zip(*np.nonzero(nodes.fits.status == FitStatus.COLLINEAR)):
+        out.append(f"posture {labels[k]}: landmarks of {nodes.model.bodies[b]} nearly collinear "
+                   f"(spread ratio {nodes.fits.spread_ratio[k, b]:.3g}); rotation about their line is poorly determined")
+    return out
+
+
+def summary_lines(nodes: NodeSets, labels, steps) -> list[str]:
+    """Per posture: fitted vertebrae, RMS fit residual (mm) and flagged landmarks."""
+    model = nodes.model
+    movable = ~model.ground
+    lines = []
+    flagged = {}
+    if nodes.consistency is not None:
+        for row, k in enumerate(nodes.consistency_postures):
+            marks = np.flatnonzero(nodes.consistency.flagged[row])
+            flagged[k] = [model.landmarks[i] for i in marks]
+    for k, label in enumerate(labels):
+        step = steps[k]
+        used = nodes.source[step] == "fit"
+        fitted = int(np.sum(used & movable))
+        if nodes.fits is not None and used.any():
+            n = nodes.fits.n_points[k][used]
+            rms = float(np.sqrt(np.sum(nodes.fits.rms_residual_mm[k][used] ** 2 * n) / np.sum(n)))
+            fit_text = f"RMS fit residual {rms:.3f} mm"
+        else:
+            fit_text = "no fits"
+        marks = flagged.get(k)
+        flag_text = ("reference posture for the consistency check" if k == nodes.reference_posture else
+                     "not checked" if marks is None else
+                     f"{len(marks)} flagged landmark(s)" + (": " + ", ".join(marks[:6]) + (" ..." if len(marks) > 6 else "")
+                                                        if marks else ""))
+        lines.append(f"posture {label} (step {step}): {fitted} of {int(movable.sum())} vertebrae fitted, "
+                     f"{fit_text}, {flag_text}")
+    interpolated = [int(s) for s in nodes.steps if "interpolated" in set(nodes.source[s])]
+    if interpolated:
+        lines.append(f"steps {', '.join(map(str, interpolated))} interpolated (SO(3) per level, composed from the sacrum)")
+    if nodes.consistency is not None:
+        estimate = np.nanmedian(nodes.consistency.body_error_estimate_mm[:, movable])
+        lines.append(f"rigid-body consistency: median per-point error estimate {estimate:.3f} mm "
+                     f"(chi2 tolerance {nodes.consistency.tolerance_chi2:.1f}, 3 dof)")
+    return lines
+
+
+def compute(args):
+    """Read the inputs and build the node sets; returns (nodes, readings, chosen, subject name)."""
+    from spinal.subject import load_subject  # deferred: the loader is heavy and only needed here
+
+    subject = load_subject(args.subject)
+    model = body_model(subject.bodies, subject.landmarks)
+    readings = read_landmarks(args.landmarks, model.landmarks)
+    mode = args.mode or ("mixed" if args.poses else "landmarks")
+    if mode != "landmarks" and not args.poses:
+        raise InputError(None, f"--mode {mode} needs prescribed primary nodes", key="--poses",
+                         expected="a POSTURE.csv file", found="none")
+    prescribed = read_prescribed(args.poses, model) if args.poses else None
+    chosen = posture_steps(readings, args.upright, args.final, args.steps)
+    final_step = chosen.final_step
+    if prescribed and mode == "primary" and args.steps is None:
+        final_step = max(final_step, max(prescribed))
+    k = list(chosen.indices)
+    try:
+        nodes = build_node_sets(model, final_step, measured=readings.measured[k], covariance=readings.covariance[k],
+                                measured_steps=chosen.steps, prescribed=prescribed, mode=mode)
+    except NodeInputError as error:
+        raise translate_error(error, readings, chosen, args) from None
+    return nodes, readings, chosen
+
+
+def run(args) -> int:
+    """Entry point of ``spinal nodes``."""
+    nodes, readings, chosen = compute(args)
+    labels = [readings.postures[k] for k in chosen.indices]
+    for line in collinear_warnings(nodes, labels):
+        print(f"spinal nodes: warning: {line}", file=sys.stderr)
+    write_node_tables(args.output, primary_table(nodes), secondary_table(nodes), consistency_table(nodes, labels))
+    for line in summary_lines(nodes, labels, chosen.steps):
+        print(line)
+    print(f"node sets for steps 0..{int(nodes.steps[-1])} -> {args.output}/primary.csv, secondary.csv, consistency.csv")
+    return 0

@@ -1,0 +1,75 @@
+"""Tables of the geometry stage: writers (atomic) and validated readers for the solvers.
+
+Schemas (docs/geometry.md):
+
+* primary.csv: step, body, X_mm, Y_mm, Z_mm, qw, qx, qy, qz, alpha_rad, beta_rad, gamma_rad and
+  the 21 unique terms of the 6x6 pose covariance ``cov_<a>_<b>_<unit>`` for a <= b in
+  (tx, ty, tz, rx, ry, rz); unit mm2, mm_rad or rad2. Angles are empty where the thesis
+  convention cannot represent the orientation.
+* secondary.csv: step, landmark, body, X_mm, Y_mm, Z_mm.
+* consistency.csv: posture, body, landmark, distance_change_mm, flagged (a row whose landmark is
+  the body name summarises the body).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from geometry.nodes import CONSISTENCY_COLUMNS, COVARIANCE_COLUMNS, PRIMARY_COLUMNS, SECONDARY_COLUMNS
+from spinal.output import write_text_atomic
+from spinal.tables import Column, read_table
+
+PRIMARY_FILE, SECONDARY_FILE, CONSISTENCY_FILE = "primary.csv", "secondary.csv", "consistency.csv"
+
+PRIMARY_SCHEMA = (
+    (Column("step", "int", minimum=0), Column("body", "str"))
+    + tuple(Column(c) for c in ("X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz"))
+    + tuple(Column(c, empty_ok=True) for c in ("alpha_rad", "beta_rad", "gamma_rad"))
+    + tuple(Column(c) for c in COVARIANCE_COLUMNS)
+)
+SECONDARY_SCHEMA = (Column("step", "int", minimum=0), Column("landmark", "str"), Column("body", "str"),
+                    Column("X_mm"), Column("Y_mm"), Column("Z_mm"))
+CONSISTENCY_SCHEMA = (Column("posture", "str"), Column("body", "str"), Column("landmark", "str"),
+                      Column("distance_change_mm", minimum=0), Column("flagged", "bool"))
+
+
+def table_text(frame: pd.DataFrame, columns) -> str:
+    """CSV text of a table with exactly ``columns`` in order (floats at full precision)."""
+    return frame[list(columns)].to_csv(index=False, lineterminator="\n")
+
+
+def write_node_tables(folder: str | Path, primary: pd.DataFrame, secondary: pd.DataFrame,
+                      consistency: pd.DataFrame) -> list[Path]:
+    """Write primary.csv, secondary.csv and consistency.csv into ``folder``.
+
+    All three texts are made first; each file is then written to a temporary name in the same
+    folder and renamed over the old one, so a failure never leaves a half-written table.
+    """
+    folder = Path(folder)
+    texts = {PRIMARY_FILE: table_text(primary, PRIMARY_COLUMNS),
+             SECONDARY_FILE: table_text(secondary, SECONDARY_COLUMNS),
+             CONSISTENCY_FILE: table_text(consistency, CONSISTENCY_COLUMNS)}
+    if folder.exists() and not folder.is_dir():
+        raise OSError(f"{folder}: expected a folder for the node tables, found a file")
+    paths = []
+    for name, text in texts.items():
+        write_text_atomic(folder / name, text)
+        paths.append(folder / name)
+    return paths
+
+
+def read_primary(path: str | Path) -> pd.DataFrame:
+    """Read and validate primary.csv (key: step, body)."""
+    return read_table(path, PRIMARY_SCHEMA, key=("step", "body"))
+
+
+def read_secondary(path: str | Path) -> pd.DataFrame:
+    """Read and validate secondary.csv (key: step, landmark)."""
+    return read_table(path, SECONDARY_SCHEMA, key=("step", "landmark"))
+
+
+def read_consistency(path: str | Path) -> pd.DataFrame:
+    """Read and validate consistency.csv (key: posture, landmark)."""
+    return read_table(path, CONSISTENCY_SCHEMA, key=("posture", "landmark"), min_rows=0)
