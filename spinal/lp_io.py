@@ -18,7 +18,7 @@ from spinal.tables import Column, read_table, row_error
 
 POSE_COLUMNS = [Column("step", "int", minimum=0), Column("body", "str")] + [
     Column(c) for c in ("X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz")] + [
-    Column(c, optional=True) for c in ("alpha_rad", "beta_rad", "gamma_rad")]
+    Column(c, optional=True, empty_ok=True) for c in ("alpha_rad", "beta_rad", "gamma_rad")]
 SECONDARY_COLUMNS = [Column("step", "int", minimum=0), Column("landmark", "str"), Column("body", "str")] + [
     Column(c) for c in ("X_mm", "Y_mm", "Z_mm")]
 APPLIANCE_COLUMNS = [Column("appliance", "str"), Column("kind", "str", choices=("force", "strut")),
@@ -27,8 +27,8 @@ APPLIANCE_COLUMNS = [Column("appliance", "str"), Column("kind", "str", choices=(
     Column("force_N", empty_ok=True, optional=True, minimum=0.0)]
 REACTION_COLUMNS = [Column("joint", "str"), Column("superior_body", "str"), Column("inferior_body", "str")] + [
     Column(c) for c in ("X_mm", "Y_mm", "Z_mm", "Fx_N", "Fy_N", "Fz_N", "Mx_Nmm", "My_Nmm", "Mz_Nmm")]
-PRIMARY_FILE = "primary_nodes.csv"
-SECONDARY_FILE = "secondary_nodes.csv"
+PRIMARY_FILES = ("primary.csv", "primary_nodes.csv")  # the geometry stage writes primary.csv (spinal nodes)
+SECONDARY_FILES = ("secondary.csv", "secondary_nodes.csv")
 
 
 def read_poses(path: str | Path) -> pd.DataFrame:
@@ -93,14 +93,15 @@ def step_landmarks(secondary: pd.DataFrame | None, step: int, landmark_names, co
 
 
 def read_node_source(path: str | Path) -> tuple[pd.DataFrame, pd.DataFrame | None]:
-    """A node set: a folder with primary_nodes.csv (+ secondary_nodes.csv) or a posture CSV file."""
+    """A node set: a folder with primary.csv (+ secondary.csv), as ``spinal nodes`` writes it, or a
+    posture CSV file.  The names primary_nodes.csv / secondary_nodes.csv are accepted too."""
     path = Path(path)
     if path.is_dir():
-        primary = path / PRIMARY_FILE
-        if not primary.is_file():
-            raise InputError(path, "no primary nodes", expected=f"a file {PRIMARY_FILE} in the folder")
-        secondary = path / SECONDARY_FILE
-        return read_poses(primary), (read_secondary(secondary) if secondary.is_file() else None)
+        primary = next((path / f for f in PRIMARY_FILES if (path / f).is_file()), None)
+        if primary is None:
+            raise InputError(path, "no primary nodes", expected=f"a file {PRIMARY_FILES[0]} in the folder")
+        secondary = next((path / f for f in SECONDARY_FILES if (path / f).is_file()), None)
+        return read_poses(primary), (read_secondary(secondary) if secondary is not None else None)
     return read_poses(path), None
 
 

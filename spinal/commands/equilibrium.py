@@ -1,6 +1,6 @@
 """``spinal equilibrium``: muscle forces and joint reactions of one posture (thesis ch. 6-7, MJJ2/MJJ4, 10.5).
 
-NODES is a node set folder (primary_nodes.csv, optional secondary_nodes.csv), a posture CSV
+NODES is a node set folder (primary.csv, optional secondary.csv, from spinal nodes), a posture CSV
 (``step, body, X_mm .. qz``) or a study file (``.toml``, every case and step of it).
 """
 
@@ -28,7 +28,7 @@ def register(subparsers) -> None:
     """Add the ``equilibrium`` subcommand."""
     p = subparsers.add_parser("equilibrium", help="equilibrium LP: muscle forces and joint reactions (thesis ch. 6-7)",
                               description=__doc__)
-    p.add_argument("nodes", metavar="NODES", help="node set folder (primary_nodes.csv, secondary_nodes.csv; mm), posture CSV or study .toml")
+    p.add_argument("nodes", metavar="NODES", help="node set folder (primary.csv, secondary.csv; mm), posture CSV or study .toml")
     p.add_argument("--subject", required=True, help="subject folder (docs/subject_schema.md); required")
     p.add_argument("--step", type=int, help="step to solve (integer, 0 = upright); required unless NODES is a study, no default")
     p.add_argument("--criterion", default="linear",

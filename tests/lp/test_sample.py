@@ -163,17 +163,18 @@ def test_lateral_flexion_iliocostalis_on_the_convex_side(subject, model):
 
 
 def test_geometry_stage_node_folder(tmp_path, subject):
-    # a node set folder (primary_nodes.csv with angles, secondary_nodes.csv) gives the same
+    # a node set folder as `spinal nodes` writes it (primary.csv, secondary.csv) gives the same
     # result as the posture file it was made from
     import pandas as pd
     from solve.lp.loads import quaternion_matrices
     poses = pd.read_csv(SUBJECT / "postures" / "flexion.csv", comment="#")
     poses = poses[poses["step"] == 2].copy()
     for c in ("alpha_rad", "beta_rad", "gamma_rad"):
-        poses[c] = 0.0
+        poses[c] = np.nan  # empty where the thesis angles cannot represent the orientation
+    poses["cov_tx_tx_mm2"] = 0.01
     nodes = tmp_path / "nodes"
     nodes.mkdir()
-    poses.to_csv(nodes / "primary_nodes.csv", index=False)
+    poses.to_csv(nodes / "primary.csv", index=False)
     by_body = poses.set_index("body")
     lm = subject.landmarks
     rot = quaternion_matrices(by_body.loc[lm["body"], ["qw", "qx", "qy", "qz"]].to_numpy(float))
@@ -181,7 +182,7 @@ def test_geometry_stage_node_folder(tmp_path, subject):
         by_body.loc[lm["body"], ["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
     secondary = pd.DataFrame({"step": 2, "landmark": lm["landmark"], "body": lm["body"],
                               "X_mm": world[:, 0], "Y_mm": world[:, 1], "Z_mm": world[:, 2]})
-    secondary.to_csv(nodes / "secondary_nodes.csv", index=False)
+    secondary.to_csv(nodes / "secondary.csv", index=False)
     a, b = tmp_path / "a", tmp_path / "b"
     assert main(["equilibrium", str(nodes), "--subject", str(SUBJECT), "--step", "2", "-o", str(a)]) == 0
     assert main(["equilibrium", str(SUBJECT / "postures" / "flexion.csv"), "--subject", str(SUBJECT),
