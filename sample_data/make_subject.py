@@ -469,10 +469,13 @@ def coupling_rows(muscles):
                      pick("longissimus.org_"), None))
         rows.append((f"longissimus.T12_band.{side}", "band", [f"longissimus.T12.{side}"],
                      [f"longissimus.ins_T11.{side}"], (0.9, 1.1)))
-        ilio = pick("iliocostalis_")
-        for strand in ilio:
-            rows.append((f"iliocostalis.band.{strand}", "band", [strand], [o for o in ilio if o != strand],
-                         (0.9, 1.1)))
+        for group in ("iliocostalis_thoracis", "iliocostalis_lumborum"):
+            # KL14-65: each link within 10 % of the mean of the rest of its muscle (6 + 7 links a side,
+            # two rows each: 52 rows); per muscle, since Fig. 60 has lumborum active and thoracis silent
+            links = pick(f"{group}.")
+            for strand in links:
+                rows.append((f"{group}.band.{strand.split('.')[1]}.{side}", "band", [strand],
+                             [o for o in links if o != strand], (0.9, 1.1)))
         rows.append((f"internal_oblique.equal.{side}", "equal", pick("internal_oblique."), [], None))
     return rows
 
@@ -545,9 +548,12 @@ def flexion_levels(total_deg=75.0):
 
 
 def lateral_levels():
-    """Lateral flexion to the right (thesis 7.3.2): 1 deg per thoracic level, 2 deg per lumbar, 22 deg."""
+    """Lateral flexion to the right (thesis 7.3.2): 1 deg per thoracic level, 2 deg per lumbar, 22 deg.
+
+    A positive turn about Z tips the body's Y axis towards -X, the subject's right.
+    """
     per = np.where(np.arange(17) >= 12, 2.0, 1.0)
-    return np.column_stack([np.zeros(17), np.zeros(17), -np.radians(per)])
+    return np.column_stack([np.zeros(17), np.zeros(17), np.radians(per)])
 
 
 def scoliosis_levels(cobb_deg=57.0):
