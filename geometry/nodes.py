@@ -24,7 +24,7 @@ import pandas as pd
 from geometry.consistency import Consistency, group_members, rigid_consistency
 from geometry.increments import interpolate_column, interpolate_covariance
 from geometry.pose import FitStatus, PoseFit, fit_poses, transform_covariance
-from geometry.rotations import matrix_to_quaternion, matrix_to_thesis_angles, quaternion_to_matrix
+from geometry.rotations import matrix_to_quaternion, matrix_to_thesis_angles, quaternion_to_matrix, skew
 
 MODES = ("landmarks", "primary", "mixed")
 TANGENT = ("tx", "ty", "tz", "rx", "ry", "rz")
@@ -201,11 +201,22 @@ def _pose_sources(model, mode, fits, measured_steps, prescribed):
 
 
 def _registered(model, fits, registration, k):
-    """Fits of posture k moved into the upright frame: T' = G^-1 T (covariance turned by G^T)."""
+    """Fits of posture k moved into the upright frame, ``T' = G^-1 T``, with covariance.
+
+    With left perturbations of the fit (xi) and of the registration G (xi_g, independent: other
+    landmarks), ``xi' = diag(G^T, G^T) xi + [[-G^T, G^T [t - g]x], [0, -G^T]] xi_g``. The
+    registration error is common to all bodies of a posture; the per-body covariances carry it but
+    not the correlation it induces between bodies (relative poses are free of it).
+    """
     g_inv = np.swapaxes(registration.rotation[k], -1, -2)
+    offset = fits.translation[k] - registration.translation[k]
     rotation = g_inv @ fits.rotation[k]
-    translation = np.einsum("ij,bj->bi", g_inv, fits.translation[k] - registration.translation[k])
+    translation = np.einsum("ij,bj->bi", g_inv, offset)
     covariance = transform_covariance(np.broadcast_to(g_inv, rotation.shape), fits.covariance[k])
+    zeros = np.zeros(rotation.shape)
+    turn = np.broadcast_to(g_inv, rotation.shape)
+    jac = np.block([[-turn, turn @ skew(np.nan_to_num(offset))], [zeros, -turn]])
+    covariance = covariance + jac @ registration.covariance[k] @ np.swapaxes(jac, -1, -2)
     return PoseFit(rotation, translation, covariance, fits.rms_residual_mm[k], fits.chi2[k], fits.n_points[k],
                    fits.spread_ratio[k], fits.status[k], fits.iterations)
 

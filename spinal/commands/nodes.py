@@ -153,9 +153,10 @@ def translate_error(error: NodeInputError, readings: LandmarkReadings, chosen: P
     """A one-line InputError naming file, row and column for a geometry NodeInputError."""
     path = readings.frame.attrs.get("path")
     if error.kind == "no_step0":
-        return InputError(path, "no step 0 (upright posture)", column="posture",
-                          expected="a posture labelled 'upright' or ending in 0, or --upright LABEL",
-                          found=", ".join(readings.postures))
+        first = readings.first_row(chosen.indices[0]) if chosen.indices else 0
+        return row_error(readings.frame, first, "posture", "no step 0 (upright posture)",
+                         expected="a posture labelled 'upright' or ending in 0, or --upright LABEL",
+                         found=", ".join(readings.postures))
     if error.posture is None:
         return InputError(args.poses or path, str(error), column="step" if args.poses else "posture")
     k = chosen.indices[error.posture]
@@ -229,6 +230,8 @@ def compute(args):
     final_step = chosen.final_step
     if prescribed and mode == "primary" and args.steps is None:
         final_step = max(final_step, max(prescribed))
+    if prescribed:  # poses beyond the final step are not part of this movement
+        prescribed = {step: pose for step, pose in prescribed.items() if step <= final_step}
     k = list(chosen.indices)
     try:
         nodes = build_node_sets(model, final_step, measured=readings.measured[k], covariance=readings.covariance[k],

@@ -168,3 +168,21 @@ def test_table_schemas(model):
     assert list(table.columns) == ["posture", "body", "landmark", "distance_change_mm", "flagged"]
     assert set(table.posture) == {"flexion"} and not table.flagged.any()
     assert table.distance_change_mm.max() < 1.0
+
+
+def test_registered_pose_covariance_is_calibrated(model):
+    """Absolute poses in the upright frame (registration error included): mean d^2 ~ 6."""
+    from geometry.uncertainty import mahalanobis_squared
+    rng = np.random.default_rng(9)
+    final = deformed_posture(model, seed=9)
+    moving = ~model.ground
+    d2 = []
+    for _ in range(60):
+        measured = np.stack([readings(model, model.rotation0, model.translation0, rng), readings(model, *final, rng)])
+        cov = np.broadcast_to(np.eye(3) * NOISE_MM ** 2, measured.shape + (3,))
+        result = nodes.build_node_sets(model, 1, measured=measured, covariance=cov, measured_steps=[0, 1])
+        errors = pose.pose_errors(final[0][moving], final[1][moving], result.rotation[1, moving], result.translation[1, moving])
+        d2.append(mahalanobis_squared(errors, result.covariance[1, moving]))
+    d2 = np.concatenate(d2)
+    assert abs(d2.mean() - 6.0) < 0.4, d2.mean()
+    assert d2.size == 60 * 18
