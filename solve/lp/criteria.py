@@ -162,7 +162,8 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
     rhs : (6 M,) equilibrium right-hand side (loads moved over, eq. 10-1)
     options : :class:`Options`
     known_reactions : (J, 6) reaction force (N) and moment (N mm) on each superior body, along
-        the inferior body's axes (the columns' frame): fixes the reaction columns (MJJ4 mode); None -> reactions are unknowns
+        the inferior body's axes (the columns' frame): fixes the reaction columns (MJJ4 mode); None -> reactions are
+        unknowns; a NaN entry leaves that component unknown
     names : attach row and column names (for MPS files)
 
     Returns
@@ -182,10 +183,14 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
                 col_upper[k] = col_upper[k + 1] = 0.0
     if known_reactions is not None:
         known = np.asarray(known_reactions, float)
-        if known.shape != (layout.n_joints, 6) or not np.isfinite(known).all():
-            raise ValueError(f"known reactions: expected finite ({layout.n_joints}, 6), found {known.shape}")
-        col_lower[S:] = col_upper[S:] = split_reactions(known)
-        cost[S:] = 0.0
+        if known.shape != (layout.n_joints, 6) or np.isinf(known).any():
+            raise ValueError(f"known reactions: expected ({layout.n_joints}, 6) finite or NaN (= unknown), "
+                             f"found shape {known.shape}")
+        # NaN = a component left unknown (e.g. head/T1, where the structural model has no elements)
+        fixed = np.repeat(np.isfinite(known).reshape(-1), 2)
+        values = split_reactions(np.nan_to_num(known))
+        col_lower[S:][fixed] = col_upper[S:][fixed] = values[fixed]
+        cost[S:][fixed] = 0.0
     row_lower = np.concatenate([rhs, layout.coupling_lower])
     row_upper = np.concatenate([rhs, layout.coupling_upper])
     row_names = layout.row_names() if names else []
