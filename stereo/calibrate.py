@@ -41,6 +41,7 @@ class CalibrationResult:
     residuals_mm : (N, 4) ndarray, predicted minus (corrected) readings
     rms_mm : RMS of all reading residuals, mm
     condition : condition number of J^T J (scaled parameters)
+    covariance : (P, P) ndarray, covariance of all fitted parameters in the order of ``values``
     """
 
     status: str
@@ -53,6 +54,12 @@ class CalibrationResult:
     residuals_mm: np.ndarray
     rms_mm: float
     condition: float
+    covariance: np.ndarray
+
+    @property
+    def geometry_covariance(self) -> np.ndarray:
+        """(4, 4) ndarray, mm^2: covariance of b, c, K1, K2."""
+        return self.covariance[:4, :4]
 
     def phantom_in_stereo(self, phantom_points: np.ndarray) -> np.ndarray:
         """(N, 3) phantom points (own frame, mm) -> stereo frame (mm) by the fitted pose."""
@@ -136,11 +143,11 @@ def _result(fit, names, scale, phantom_points, readings) -> CalibrationResult:
     jac_scaled = fit.jac * scale
     normal = jac_scaled.T @ jac_scaled
     condition = float(np.linalg.cond(normal))
-    covariance = np.linalg.pinv(normal) * (residuals @ residuals / dof)
-    errors = np.sqrt(np.clip(np.diag(covariance), 0, None)) * scale
+    covariance = np.linalg.pinv(normal) * (residuals @ residuals / dof) * np.outer(scale, scale)
+    errors = np.sqrt(np.clip(np.diag(covariance), 0, None))
     geometry, rotation, shift, film2 = _unpack(fit.x)
     film2_matrix = similarity_matrix(np.degrees(film2[0]), film2[1:]) if film2.size else similarity_matrix(0, (0, 0))
     status = "ok" if fit.success and condition < CONDITION_LIMIT else "ill-conditioned"
     return CalibrationResult(status, geometry, dict(zip(names, map(float, fit.x))), dict(zip(names, map(float, errors))),
                              rotation, shift, film2_matrix, residuals.reshape(-1, 4),
-                             float(np.sqrt(np.mean(residuals**2))), condition)
+                             float(np.sqrt(np.mean(residuals**2))), condition, covariance)

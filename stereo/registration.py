@@ -30,6 +30,9 @@ class Registration:
     inliers : (M,) bool, marks RANSAC kept
     residuals_mm : (M, 2) ndarray, mm: transformed read minus nominal, every mark
     rms_mm : RMS residual length over the inliers, mm
+    transform : 'similarity' (parameters a, b, tx, ty) or 'affine' (the six matrix terms, row-major)
+    parameters : (P,) ndarray; parameter_covariance : (P, P) ndarray, s^2 (D^T D)^-1 with s^2 the
+        residual variance per degree of freedom (zeros when the marks leave no degree of freedom)
     rotation_deg, scale : derived, for reports
     """
 
@@ -37,6 +40,9 @@ class Registration:
     inliers: np.ndarray
     residuals_mm: np.ndarray
     rms_mm: float
+    transform: str = "similarity"
+    parameters: np.ndarray | None = None
+    parameter_covariance: np.ndarray | None = None
 
     @property
     def rotation_deg(self) -> float:
@@ -102,7 +108,38 @@ def fit_registration(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str
         matrix = least_squares_transform(read_xy[inliers], nominal_xy[inliers], transform)
     residuals = apply_transform(matrix, read_xy) - nominal_xy
     rms = float(np.sqrt(np.mean(np.sum(residuals[inliers] ** 2, axis=1))))
-    return Registration(matrix, inliers, residuals, rms)
+    parameters, covariance = parameter_estimate(read_xy[inliers], nominal_xy[inliers], transform)
+    return Registration(matrix, inliers, residuals, rms, transform, parameters, covariance)
+
+
+def transform_design(read_xy: np.ndarray, transform: str) -> np.ndarray:
+    """(2M, P) design matrix D with D @ parameters = (nominal x..., nominal y...)."""
+    u, v = read_xy[:, 0], read_xy[:, 1]
+    ones, zeros = np.ones_like(u), np.zeros_like(u)
+    if transform == "similarity":
+        return np.vstack([np.column_stack([u, -v, ones, zeros]), np.column_stack([v, u, zeros, ones])])
+    return np.vstack([np.column_stack([u, v, ones, zeros, zeros, zeros]),
+                      np.column_stack([zeros, zeros, zeros, u, v, ones])])
+
+
+def matrix_from_parameters(parameters: np.ndarray, transform: str) -> np.ndarray:
+    """(2, 3) matrix from the parameters of :func:`transform_design`."""
+    if transform == "similarity":
+        a, b, tx, ty = parameters
+        return np.array([[a, -b, tx], [b, a, ty]])
+    return np.asarray(parameters, dtype=float).reshape(2, 3)
+
+
+def parameter_estimate(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str):
+    """Least-squares parameters (P,) and their covariance (P, P) from the inlier marks."""
+    design = transform_design(read_xy, transform)
+    target = np.r_[nominal_xy[:, 0], nominal_xy[:, 1]]
+    parameters, *_ = np.linalg.lstsq(design, target, rcond=None)
+    dof = design.shape[0] - design.shape[1]
+    if dof <= 0:
+        return parameters, np.zeros((design.shape[1], design.shape[1]))
+    residual = target - design @ parameters
+    return parameters, np.linalg.inv(design.T @ design) * (residual @ residual / dof)
 
 
 def least_squares_transform(read_xy: np.ndarray, nominal_xy: np.ndarray, transform: str) -> np.ndarray:
@@ -111,14 +148,7 @@ def least_squares_transform(read_xy: np.ndarray, nominal_xy: np.ndarray, transfo
     Similarity: x = a u - b v + tx, y = b u + a v + ty; affine: six free terms.
     OpenCV's own refinement stops near 1e-6 mm; this solves the normal equations exactly.
     """
-    u, v = read_xy[:, 0], read_xy[:, 1]
-    ones, zeros = np.ones_like(u), np.zeros_like(u)
-    if transform == "similarity":
-        design = np.vstack([np.column_stack([u, -v, ones, zeros]), np.column_stack([v, u, zeros, ones])])
-        (a, b, tx, ty), *_ = np.linalg.lstsq(design, np.r_[nominal_xy[:, 0], nominal_xy[:, 1]], rcond=None)
-        return np.array([[a, -b, tx], [b, a, ty]])
-    coef, *_ = np.linalg.lstsq(np.column_stack([u, v, ones]), nominal_xy, rcond=None)
-    return coef.T
+    return matrix_from_parameters(parameter_estimate(read_xy, nominal_xy, transform)[0], transform)
 
 
 def similarity_matrix(rotation_deg: float, shift_mm: tuple[float, float], centre_mm=(0.0, 0.0),

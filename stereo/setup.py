@@ -76,6 +76,12 @@ class StereoSetup:
     calibration: dict | None = field(default=None)
 
     @property
+    def geometry_covariance(self) -> np.ndarray | None:
+        """(4, 4) ndarray, mm^2: covariance of b, c, K1, K2 from the calibration record, or None."""
+        rows = (self.calibration or {}).get("geometry_covariance_mm2")
+        return None if rows is None else np.asarray(rows, dtype=float)
+
+    @property
     def geometry(self) -> IdealGeometry:
         return IdealGeometry(self.base_shift_mm, self.film_focus_mm, self.k1_mm, self.k2_mm)
 
@@ -206,11 +212,29 @@ def _setup_from_dict(data: dict, keys: _Keys) -> StereoSetup:
         fiducials=_fiducials(data, keys),
         distortion=_distortion(data, keys),
         projection_matrices=_projective(data, keys),
-        calibration=data.get("calibration"),
+        calibration=_calibration(data, keys),
     )
     if values["mode"] == "projective" and values["projection_matrices"] is None:
         raise ValueError(f"{keys.path}: key 'projective': missing section [projective], required by stereo.mode = 'projective'")
     return StereoSetup(**values)
+
+
+def _calibration(data: dict, keys: _Keys) -> dict | None:
+    """The [calibration] record; its geometry_covariance_mm2 must be 4 rows of 4 numbers."""
+    table = data.get("calibration")
+    if table is None:
+        return None
+    if not isinstance(table, dict):
+        raise keys.error("calibration", "a table", table)
+    rows = table.get("geometry_covariance_mm2")
+    if rows is not None:
+        if not isinstance(rows, list) or len(rows) != 4 or not all(isinstance(r, list) for r in rows):
+            raise keys.error("calibration.geometry_covariance_mm2", "4 rows of 4 numbers", rows)
+        matrix = np.array([keys.numbers({"geometry_covariance_mm2": r}, "calibration", "geometry_covariance_mm2", 4)
+                           for r in rows])
+        if not np.allclose(matrix, matrix.T) or np.linalg.eigvalsh((matrix + matrix.T) / 2).min() < -1e-12 * abs(matrix).max():
+            raise keys.error("calibration.geometry_covariance_mm2", "a symmetric positive semi-definite matrix", rows)
+    return dict(table)
 
 
 def _fiducials(data: dict, keys: _Keys) -> FiducialSet | None:

@@ -150,7 +150,8 @@ def validate_and_record(setup: StereoSetup, result, truth: np.ndarray, film: np.
     matrices, gap_rms, _ = general_mode(truth_stereo, film, ideal)
     calibration = {n.replace("_mm", "_se_mm"): result.standard_errors[n] for n in GEOMETRY_NAMES}
     calibration.update(points=len(truth), reading_rms_mm=result.rms_mm, condition=result.condition,
-                       phantom_rms_3d_mm=report["rms_3d_mm"], ideal_vs_general_rms_mm=gap_rms, source=source)
+                       phantom_rms_3d_mm=report["rms_3d_mm"], ideal_vs_general_rms_mm=gap_rms, source=source,
+                       geometry_covariance_mm2=result.geometry_covariance.tolist())
     return setup.with_geometry(result.geometry, projection_matrices=matrices, calibration=calibration)
 
 

@@ -13,7 +13,8 @@ from spinal.errors import InputError
 from spinal.readings import Readings, check_denominator, fiducial_arrays, read_fiducials, read_readings
 from spinal.tables import row_error
 from stereo.checks import flag_y_parallax, y_parallax
-from stereo.pipeline import correct_readings, reconstruct_corrected, register_pair
+from stereo.pipeline import (readings_from_film, reconstruct_corrected, register_pair, registered_film,
+                             systematic_covariance, undistorted_film)
 from stereo.setup import StereoSetup, write_text_atomic
 
 COV_COLUMNS = ("cov_XX_mm2", "cov_XY_mm2", "cov_XZ_mm2", "cov_YY_mm2", "cov_YZ_mm2", "cov_ZZ_mm2")
@@ -34,6 +35,10 @@ def register(subparsers) -> None:
     parser.add_argument("--fiducials", metavar="FIDUCIALS.csv", default=None,
                         help="index-mark readings, mm: [posture,] film, mark, x_mm, y_mm; "
                              "default: none (no registration)")
+    parser.add_argument("--covariance", choices=("reading", "full"), default="reading",
+                        help="reading: from reading noise (eq. 5-4..5-6 Jacobian; independent between points); "
+                             "full: plus the fitted registration's and the calibration's uncertainty, shared by "
+                             "the points of a pair (mm^2; default reading)")
     parser.add_argument("-o", "--output", required=True, metavar="LANDMARKS.csv",
                         help="output (required): posture, landmark, X_mm, Y_mm, Z_mm, 6 covariance terms (mm^2), y_parallax_mm")
     parser.set_defaults(func=run)
@@ -75,7 +80,20 @@ def corrected_values(readings: Readings, setup: StereoSetup, registrations) -> n
     for posture in pd.unique(postures):
         rows = postures == posture
         pair = None if registrations is None else registrations[posture]
-        out[rows] = correct_readings(values[rows], readings.mode, setup.distortion, pair)
+        film = undistorted_film(values[rows], readings.mode, setup.distortion)
+        out[rows] = readings_from_film(registered_film(film, pair), readings.mode, values.shape[1])
+    return out
+
+
+def systematic_part(readings: Readings, setup: StereoSetup, registrations) -> np.ndarray:
+    """(N, 3, 3) covariance, mm^2, from each posture's fitted registration and the calibration."""
+    values = readings.values
+    out = np.zeros((len(values), 3, 3))
+    postures = readings.frame["posture"].to_numpy()
+    for posture in pd.unique(postures):
+        rows = postures == posture
+        pair = None if registrations is None else registrations[posture]
+        out[rows] = systematic_covariance(undistorted_film(values[rows], readings.mode, setup.distortion), setup, pair)
     return out
 
 
@@ -128,6 +146,8 @@ def run(args) -> int:
     sigma = readings.sigma(setup.sigma_mm)
     parallax = parallax_check(readings, corrected, sigma, setup)
     points, covariance = reconstruct_corrected(corrected, readings.mode, setup, sigma)
+    if args.covariance == "full":
+        covariance = covariance + systematic_part(readings, setup, registrations)
     write_landmarks(landmarks_frame(readings, points, covariance, parallax), output, setup)
     if setup.projection_matrices is not None:
         other = replace(setup, mode="ideal" if setup.mode == "projective" else "projective")

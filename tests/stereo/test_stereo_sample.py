@@ -85,3 +85,27 @@ def test_y_parallax_check_on_corrected_sample_readings(sample, tmp_path, capsys)
     flagged = int(warning.split("warning: ")[1].split(" reading(s)")[0])
     print(f"flagged {flagged} of {len(readings)} injected 5-SD misreadings")
     assert flagged >= 0.95 * len(readings)
+
+
+def mean_mahalanobis(landmarks_csv, truth) -> float:
+    from stereo.reconstruct import mahalanobis_squared
+    merged = truth.merge(pd.read_csv(landmarks_csv, comment="#"), on=["posture", "landmark"], suffixes=("_true", ""))
+    error = merged[["X_mm", "Y_mm", "Z_mm"]].to_numpy() - merged[["X_mm_true", "Y_mm_true", "Z_mm_true"]].to_numpy()
+    cov = np.empty((len(merged), 3, 3))
+    for name, (i, j) in {"XX": (0, 0), "XY": (0, 1), "XZ": (0, 2), "YY": (1, 1), "YZ": (1, 2), "ZZ": (2, 2)}.items():
+        cov[:, i, j] = cov[:, j, i] = merged[f"cov_{name}_mm2"]
+    return float(mahalanobis_squared(error, cov).mean()), cov
+
+
+def test_full_covariance_adds_registration_and_calibration(sample, truth, tmp_path, capsys):
+    results = {}
+    for kind in ("reading", "full"):
+        out = tmp_path / f"{kind}.csv"
+        assert main(["reconstruct", str(sample / "readings.csv"), "--setup", str(sample / "setup.toml"),
+                     "--fiducials", str(sample / "fiducials.csv"), "--covariance", kind, "-o", str(out)]) == 0
+        results[kind] = mean_mahalanobis(out, truth)
+    capsys.readouterr()
+    difference = results["full"][1] - results["reading"][1]
+    assert np.all(np.linalg.eigvalsh(difference) > -1e-9)
+    print(f"mean squared Mahalanobis on the sample: reading {results['reading'][0]:.2f}, full {results['full'][0]:.2f}")
+    assert results["full"][0] < results["reading"][0]
