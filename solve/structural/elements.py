@@ -176,7 +176,8 @@ def beam_frames(axes: np.ndarray) -> np.ndarray:
     helper = np.where((np.abs(x[..., 2]) > 0.9)[..., None], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0])
     z = helper - np.sum(helper * x, axis=-1, keepdims=True) * x
     z /= np.linalg.norm(z, axis=-1, keepdims=True)
-    y = np.cross(z, x)
+    y = np.stack([z[..., 1] * x[..., 2] - z[..., 2] * x[..., 1], z[..., 2] * x[..., 0] - z[..., 0] * x[..., 2],
+                  z[..., 0] * x[..., 1] - z[..., 1] * x[..., 0]], axis=-1)          # z cross x
     return np.stack([x, y, z], axis=-2)
 
 

@@ -119,19 +119,22 @@ def level_forces(model: SpineModel, start_positions, start_rotations, end_positi
         active = np.broadcast_to(bar_active, active.shape)
     bar_force = model.bar_stiffness * np.sum(e * d_bar, axis=-1) * active  # MJJ1 lines 291-302
     f_bar = bar_force[..., None] * e                                       # applied at the superior end
-    force_s = f_bar.sum(axis=-2)
-    moment_s = cross(geo.bar_arm_superior, f_bar).sum(axis=-2)
-    moment_b = -cross(geo.bar_arm_inferior, f_bar).sum(axis=-2)
     # disc: node 1 = superior endplate (moves), node 2 = inferior endplate (held)
     d_disc = u + matvec(d_rot_minus_i, geo.disc_arm_superior)
     frame = geo.disc_frame
     local_disp = np.concatenate([matvec(frame, d_disc), matvec(frame, rotvec)], axis=-1)
     disc_local = matvec(thick_beam_local(geo.disc_constants)[..., :6], local_disp)
     ends = disc_local.reshape(disc_local.shape[:-1] + (4, 3)) @ frame    # C^T f per end
-    force_s = force_s + ends[..., 0, :]
-    moment_s = moment_s + cross(geo.disc_arm_superior, ends[..., 0, :]) + ends[..., 1, :]
+    # R^T f: every element end force to its primary node, one cross product for all ends
+    arms = np.concatenate([geo.bar_arm_superior, geo.disc_arm_superior[..., None, :],
+                           geo.bar_arm_inferior, geo.disc_arm_inferior[..., None, :]], axis=-2)
+    forces = np.concatenate([f_bar, ends[..., :1, :], -f_bar, ends[..., 2:3, :]], axis=-2)
+    moments = cross(arms, forces)
+    n_end = f_bar.shape[-2] + 1
+    force_s = forces[..., :n_end, :].sum(axis=-2)
+    moment_s = moments[..., :n_end, :].sum(axis=-2) + ends[..., 1, :]
     force_b = -force_s                                                   # exact: bars and beam self-equilibrated
-    moment_b = moment_b + cross(geo.disc_arm_inferior, ends[..., 2, :]) + ends[..., 3, :]
+    moment_b = moments[..., n_end:, :].sum(axis=-2) + ends[..., 3, :]
     # turn with the inferior body to the deformed orientation (MJJ1 lines 463-483)
     turned = np.stack([force_s, moment_s, force_b, moment_b], axis=-2) @ np.swapaxes(carry, -1, -2)
     force_s, moment_s, force_b, moment_b = (turned[..., i, :] for i in range(4))
