@@ -48,7 +48,9 @@ def test_without_corrections_the_error_is_large(sample, truth, tmp_path, capsys)
     assert main(["reconstruct", str(sample / "readings.csv"), "--setup", str(sample / "setup_start.toml"),
                  "-o", str(out)]) == 0
     capsys.readouterr()
-    assert rms_error(out, truth) > 10 * noise_only_rms(sample, truth, 0)
+    raw = rms_error(out, truth)
+    print(f"3-D RMS with no correction: {raw:.2f} mm")
+    assert raw > 10 * noise_only_rms(sample, truth, 0)
 
 
 def test_output_columns_and_covariance(sample, tmp_path, capsys):
