@@ -24,8 +24,10 @@ from geometry.rotations import matrix_to_rotvec, rotvec_to_matrix, skew
 
 CHUNK_FITS = 2048          # fits per chunk: temporaries stay a few MB (page faults are costly)
 MAX_ITERATIONS = 20
-STEP_TOLERANCE_MM = 1e-10  # Newton stops when every translation step is below this
-STEP_TOLERANCE_RAD = 1e-13
+# Newton stops after a step below these: convergence is quadratic, so what remains after that
+# step is of the order of its square (< 1e-12 mm, rad).
+STEP_TOLERANCE_MM = 1e-7
+STEP_TOLERANCE_RAD = 1e-9
 COLLINEAR_RATIO = 0.02     # second/first principal spread of the body points below which we warn
 
 
@@ -148,13 +150,14 @@ def normal_and_gradient(moments: _Moments, rotation: np.ndarray, translation: np
     normal[:, :3, 3:], normal[:, 3:, :3] = cross, np.swapaxes(cross, 1, 2)
     normal[:, 3:, 3:] = (q.reshape(n, 81) @ _EPS_QQ).reshape(n, 3, 3)                # sum [a]x^T W [a]x
     wy_a = np.swapaxes(rotation @ moments.body_weighted_y, 1, 2)                     # [k, m] sum (W y)_k a_m
-    wa_a = np.trace(q.reshape(n, 3, 3, 3, 3), axis1=2, axis2=4)                       # sum (W a)_k a_m
-    wt_a = np.einsum("nklm,nl->nkm", m4, translation)                                # sum (W t)_k a_m
+    q5 = q.reshape(n, 3, 3, 3, 3)
+    wa_a = q5[:, :, 0, :, 0] + q5[:, :, 1, :, 1] + q5[:, :, 2, :, 2]                  # sum (W a)_k a_m
+    wt_a = (np.swapaxes(m4, 2, 3) @ translation[:, None, :, None])[..., 0]           # sum (W t)_k a_m
     v = wy_a - wa_a - wt_a                                                            # sum (W r)_k a_m
-    grad_t = (moments.weighted_y - np.trace(m4, axis1=2, axis2=3)
+    grad_t = (moments.weighted_y - (m4[:, :, 0, 0] + m4[:, :, 1, 1] + m4[:, :, 2, 2])
               - (moments.weight_sum @ translation[:, :, None])[:, :, 0])           # sum W r
     grad_r = np.swapaxes(v, 1, 2).reshape(n, 9) @ _EPS_MK_I                           # sum a x (W r)
-    trace = np.trace(v, axis1=1, axis2=2)[:, None, None]
+    trace = (v[:, 0, 0] + v[:, 1, 1] + v[:, 2, 2])[:, None, None]
     extra = trace * np.eye(3) - 0.5 * (v + np.swapaxes(v, 1, 2))
     return normal, np.concatenate([grad_t, grad_r], axis=1), extra
 
@@ -254,14 +257,15 @@ def _fit_chunk(body_points, measured, covariance, mask):
     weights = np.broadcast_to(weights, measured.shape + (3,)) * mask[..., None, None]
     body_points = np.where(mask[..., None], body_points, 0.0)
     measured = np.where(mask[..., None], measured, 0.0)
-    scalar = np.where(mask, np.trace(weights, axis1=-2, axis2=-1) / 3, 0.0)
+    scalar = np.where(mask, (weights[..., 0, 0] + weights[..., 1, 1] + weights[..., 2, 2]) / 3, 0.0)
     rotation, translation = weighted_kabsch(body_points, measured, scalar)
     # centre the measured points (a change of world origin) to keep the moment sums well scaled
     origin = np.einsum("np,npi->ni", scalar, measured) / np.maximum(scalar.sum(axis=1), 1e-300)[:, None]
     moments = point_moments(body_points, measured - origin[:, None], weights)
     local = translation - origin
     iterations = 0
-    if not np.allclose(weights, scalar[..., None, None] * np.eye(3), rtol=1e-12, atol=0):
+    deviation = np.abs(weights - scalar[..., None, None] * np.eye(3)).max(axis=(-1, -2))
+    if np.any(deviation > 1e-12 * scalar):
         # anisotropic weights: the closed form is only the starting point
         rotation, local, normal, iterations = newton_refine(moments, rotation, local)
     else:

@@ -1,0 +1,74 @@
+"""Geometry stage benchmark: weighted rigid fits of 17 vertebrae x 5 postures x 1,000 trials.
+
+Batched ``geometry.pose.fit_poses`` (one call for all 85,000 fits, with 6x6 covariances) against a
+per-vertebra loop (one call per fit, timed on a subset and scaled per fit), both in this run.
+Landmark covariances are stereo-like (depth ~10x weaker, tilted): the anisotropic case needs
+Newton iterations; the isotropic case is the closed-form Kabsch/Umeyama fit alone.
+"""
+
+import os
+import sys
+import time
+from pathlib import Path
+
+# Batched 3x3 .. 9x9 products: BLAS threads only add overhead (measured: twice the CPU time on this
+# 2-core machine for the same wall time). Set before numpy loads; run_all.py may have loaded it already.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from geometry.pose import fit_poses  # noqa: E402
+from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix  # noqa: E402
+
+VERTEBRAE, POSTURES, TRIALS = 17, 5, 1000
+LOOP_SAMPLE = 400  # fits timed in the per-vertebra loop
+SIGMA_MM = 0.1
+
+
+def problem(rng, anisotropic):
+    body = rng.normal(size=(VERTEBRAE, 14, 3)) * [25.0, 12.0, 20.0]
+    rotation = quaternion_to_matrix(rng.normal(size=(POSTURES, VERTEBRAE, 4)))
+    translation = rng.normal(scale=200.0, size=(POSTURES, VERTEBRAE, 3))
+    base = np.diag([SIGMA_MM ** 2, SIGMA_MM ** 2, (10 * SIGMA_MM) ** 2 if anisotropic else SIGMA_MM ** 2])
+    tilt = rotvec_to_matrix(rng.normal(scale=0.15, size=(POSTURES, VERTEBRAE, 14, 3)))
+    cov = tilt @ base @ np.swapaxes(tilt, -1, -2)
+    exact = np.einsum("kbij,bpj->kbpi", rotation, body) + translation[:, :, None]
+    noise = np.einsum("kbpij,tkbpj->tkbpi", np.linalg.cholesky(cov), rng.standard_normal((TRIALS,) + exact.shape))
+    return body, exact + noise, cov
+
+
+def timed(function, repeats=1):
+    """Best wall time of ``repeats`` runs (the machine is shared) and the last result."""
+    best, out = np.inf, None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        out = function()
+        best = min(best, time.perf_counter() - start)
+    return best, out
+
+
+def main():
+    rng = np.random.default_rng(0)
+    n_fits = VERTEBRAE * POSTURES * TRIALS
+    for label, anisotropic in (("stereo-like anisotropic covariance", True), ("isotropic covariance", False)):
+        body, measured, cov = problem(rng, anisotropic)
+        batched, fit = timed(lambda: fit_poses(body, measured, cov), repeats=3)
+        flat_m = measured.reshape(-1, 14, 3)
+        flat_b = np.broadcast_to(body, measured.shape).reshape(-1, 14, 3)
+        flat_c = np.broadcast_to(cov, measured.shape + (3,)).reshape(-1, 14, 3, 3)
+        picks = rng.choice(n_fits, LOOP_SAMPLE, replace=False)
+        loop, _ = timed(lambda: [fit_poses(flat_b[i], flat_m[i][None], flat_c[i][None]) for i in picks])
+        loop_total = loop / LOOP_SAMPLE * n_fits
+        print(f"{label}: {n_fits} fits ({VERTEBRAE} vertebrae x {POSTURES} postures x {TRIALS} trials), "
+              f"Newton iterations {fit.iterations}")
+        print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit); per-vertebra loop: "
+              f"{loop / LOOP_SAMPLE * 1e6:.0f} us per fit (timed on {LOOP_SAMPLE}), {loop_total:.1f} s for all")
+        print(f"  (best of 3 batched runs; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+        print(f"  ratio loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
+              f"{'met' if batched < 1.0 else 'not met'}")
+
+
+if __name__ == "__main__":
+    main()
