@@ -149,7 +149,7 @@ def read_prescribed(path: str, model: BodyModel) -> dict:
     return out
 
 
-def translate_error(error: NodeInputError, readings: LandmarkReadings, chosen: PostureSteps, args) -> InputError:
+def translate_error(error: NodeInputError, readings: LandmarkReadings, chosen: PostureSteps, poses) -> InputError:
     """A one-line InputError naming file, row and column for a geometry NodeInputError."""
     path = readings.frame.attrs.get("path")
     if error.kind == "no_step0":
@@ -158,7 +158,7 @@ def translate_error(error: NodeInputError, readings: LandmarkReadings, chosen: P
                          expected="a posture labelled 'upright' or ending in 0, or --upright LABEL",
                          found=", ".join(readings.postures))
     if error.posture is None:
-        return InputError(args.poses or path, str(error), column="step" if args.poses else "posture")
+        return InputError(poses or path, str(error), column="step" if poses else "posture")
     k = chosen.indices[error.posture]
     read = [i for i in error.landmarks if readings.rows[k, i] >= 0]
     hint = " (give --poses with --mode mixed for a prescribed primary node)" if error.kind == "too_few" else ""
@@ -202,7 +202,9 @@ def summary_lines(nodes: NodeSets, labels, steps) -> list[str]:
                      "not checked" if marks is None else
                      f"{len(marks)} flagged landmark(s)" + (": " + ", ".join(marks[:6]) + (" ..." if len(marks) > 6 else "")
                                                         if marks else ""))
-        lines.append(f"posture {label} (step {step}): {fitted} of {int(movable.sum())} vertebrae fitted, "
+        given = int(np.sum((nodes.source[step] == "prescribed") & movable))
+        given_text = f", {given} prescribed" if given else ""
+        lines.append(f"posture {label} (step {step}): {fitted} of {int(movable.sum())} vertebrae fitted{given_text}, "
                      f"{fit_text}, {flag_text}")
     interpolated = [int(s) for s in nodes.steps if "interpolated" in set(nodes.source[s])]
     if interpolated:
@@ -214,21 +216,47 @@ def summary_lines(nodes: NodeSets, labels, steps) -> list[str]:
     return lines
 
 
-def compute(args):
-    """Read the inputs and build the node sets; returns (nodes, readings, chosen, subject name)."""
-    from spinal.subject import load_subject  # deferred: the loader is heavy and only needed here
+@dataclass(frozen=True)
+class NodesRun:
+    """Result of :func:`compute_nodes`: node sets, the readings and the posture-to-step map."""
 
-    subject = load_subject(args.subject)
+    nodes: NodeSets
+    readings: LandmarkReadings
+    chosen: PostureSteps
+
+    @property
+    def labels(self) -> list[str]:
+        """Posture labels used, in the order of ``chosen.steps``."""
+        return [self.readings.postures[k] for k in self.chosen.indices]
+
+    def tables(self):
+        """(primary, secondary, consistency) DataFrames (schemas in docs/geometry.md)."""
+        return primary_table(self.nodes), secondary_table(self.nodes), consistency_table(self.nodes, self.labels)
+
+    def summary(self) -> list[str]:
+        """Warnings (nearly collinear landmarks) and the per-posture summary lines."""
+        warnings = [f"warning: {w}" for w in collinear_warnings(self.nodes, self.labels)]
+        return warnings + summary_lines(self.nodes, self.labels, self.chosen.steps)
+
+
+def compute_nodes(landmarks, subject, *, steps=None, upright=None, final=None, poses=None, mode=None) -> NodesRun:
+    """Node sets from a LANDMARKS.csv file and a subject (folder path or loaded Subject).
+
+    Options as on the command line (``spinal nodes --help``); raises InputError for bad input.
+    """
+    if isinstance(subject, (str, bytes)) or hasattr(subject, "__fspath__"):
+        from spinal.subject import load_subject  # deferred: only needed when given a path
+        subject = load_subject(subject)
     model = body_model(subject.bodies, subject.landmarks)
-    readings = read_landmarks(args.landmarks, model.landmarks)
-    mode = args.mode or ("mixed" if args.poses else "landmarks")
-    if mode != "landmarks" and not args.poses:
+    readings = read_landmarks(landmarks, model.landmarks)
+    mode = mode or ("mixed" if poses else "landmarks")
+    if mode != "landmarks" and not poses:
         raise InputError(None, f"--mode {mode} needs prescribed primary nodes", key="--poses",
                          expected="a POSTURE.csv file", found="none")
-    prescribed = read_prescribed(args.poses, model) if args.poses else None
-    chosen = posture_steps(readings, args.upright, args.final, args.steps)
+    prescribed = read_prescribed(poses, model) if poses else None
+    chosen = posture_steps(readings, upright, final, steps)
     final_step = chosen.final_step
-    if prescribed and mode == "primary" and args.steps is None:
+    if prescribed and mode == "primary" and steps is None:
         final_step = max(final_step, max(prescribed))
     if prescribed:  # poses beyond the final step are not part of this movement
         prescribed = {step: pose for step, pose in prescribed.items() if step <= final_step}
@@ -237,18 +265,19 @@ def compute(args):
         nodes = build_node_sets(model, final_step, measured=readings.measured[k], covariance=readings.covariance[k],
                                 measured_steps=chosen.steps, prescribed=prescribed, mode=mode)
     except NodeInputError as error:
-        raise translate_error(error, readings, chosen, args) from None
-    return nodes, readings, chosen
+        raise translate_error(error, readings, chosen, poses) from None
+    return NodesRun(nodes, readings, chosen)
 
 
 def run(args) -> int:
     """Entry point of ``spinal nodes``."""
-    nodes, readings, chosen = compute(args)
-    labels = [readings.postures[k] for k in chosen.indices]
-    for line in collinear_warnings(nodes, labels):
-        print(f"spinal nodes: warning: {line}", file=sys.stderr)
-    write_node_tables(args.output, primary_table(nodes), secondary_table(nodes), consistency_table(nodes, labels))
-    for line in summary_lines(nodes, labels, chosen.steps):
-        print(line)
-    print(f"node sets for steps 0..{int(nodes.steps[-1])} -> {args.output}/primary.csv, secondary.csv, consistency.csv")
+    result = compute_nodes(args.landmarks, args.subject, steps=args.steps, upright=args.upright, final=args.final,
+                           poses=args.poses, mode=args.mode)
+    primary, secondary, consistency = result.tables()
+    write_node_tables(args.output, primary, secondary, consistency)
+    for line in result.summary():
+        print(f"spinal nodes: {line}" if line.startswith("warning") else line,
+              file=sys.stderr if line.startswith("warning") else sys.stdout)
+    print(f"node sets for steps 0..{int(result.nodes.steps[-1])} -> {args.output}/primary.csv, secondary.csv, "
+          f"consistency.csv")
     return 0
