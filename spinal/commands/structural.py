@@ -174,7 +174,8 @@ def summary(model, result, positions) -> dict:
     scale = max(np.abs(total).max(), 1e-300)
     l5 = result.joint_reaction_total[-1]
     return {"increments": int(result.applied.shape[0]), "levels": model.n_levels,
-            "max_bar_force_N": float(result.bar_force.max()),
+            "max_bar_force_increment_N": float(result.bar_force.max()),
+            "max_bar_force_total_N": float(result.bar_force.sum(axis=0).max()),
             "min_af_force_N": float(result.bar_force[..., model.bar_takes_compression].min()),
             "slack_bars_last_increment": int((~result.bar_active[-1]).sum()),
             "max_applied_force_N": float(np.abs(total[:, :3]).max()),
@@ -203,7 +204,8 @@ def run(args) -> int:
         (Path(folder) / "summary.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
     l5 = info["lowest_joint_reaction_total"]
     print(f"structural: {info['levels']} levels, {info['increments']} increments -> {args.out}")
-    print(f"  max bar force {info['max_bar_force_N']:.1f} N, min AF force {info['min_af_force_N']:.1f} N, "
+    print(f"  bar force: max {info['max_bar_force_total_N']:.1f} N summed over increments "
+          f"({info['max_bar_force_increment_N']:.1f} N in one increment); min AF force {info['min_af_force_N']:.1f} N, "
           f"{info['slack_bars_last_increment']} slack bars in the last increment")
     print(f"  max applied force {info['max_applied_force_N']:.1f} N, moment {info['max_applied_moment_Nmm']:.0f} N mm")
     print(f"  {info['lowest_joint']} reaction change: F = ({l5['Fx_N']:.1f}, {l5['Fy_N']:.1f}, {l5['Fz_N']:.1f}) N, "
