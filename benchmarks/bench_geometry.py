@@ -19,7 +19,10 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from geometry.pose import fit_poses  # noqa: E402
+from geometry.consistency import rigid_consistency  # noqa: E402
+from geometry.pose import fit_poses, pose_errors  # noqa: E402
+from geometry.uncertainty import compare_covariances, linearised_pose_covariance  # noqa: E402
+from geometry.uncertainty import mahalanobis_squared, monte_carlo_pose_covariance  # noqa: E402
 from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix  # noqa: E402
 
 VERTEBRAE, POSTURES, TRIALS = 17, 5, 1000
@@ -70,5 +73,44 @@ def main():
               f"{'met' if batched < 1.0 else 'not met'}")
 
 
+def calibration_figures():
+    """Figures behind the acceptance list, measured in this run (not timings)."""
+    rng = np.random.default_rng(1)
+    body, measured, cov = problem(rng, True)
+    truth_r = quaternion_to_matrix(rng.normal(size=(10_000, 4)))
+    truth_t = rng.normal(scale=200.0, size=(10_000, 3))
+    cov1 = cov[0, 0]
+    exact = np.einsum("nij,pj->npi", truth_r, body[0]) + truth_t[:, None]
+    noisy = exact + np.einsum("pij,npj->npi", np.linalg.cholesky(cov1), rng.standard_normal(exact.shape))
+    fit = fit_poses(body[0], noisy, cov1)
+    d2 = mahalanobis_squared(pose_errors(truth_r, truth_t, fit.rotation, fit.translation), fit.covariance)
+    print(f"pose covariance calibration: mean squared Mahalanobis distance {d2.mean():.3f} over {len(d2)} fits "
+          f"(expected 6, sampling SD {np.sqrt(12 / len(d2)):.3f})")
+    for sigma in (0.1, 0.5):
+        linear = linearised_pose_covariance(body[0], truth_r[0], truth_t[0], cov1 * (sigma / SIGMA_MM) ** 2)
+        mc, _ = monte_carlo_pose_covariance(body[0], truth_r[0], truth_t[0], cov1 * (sigma / SIGMA_MM) ** 2, 20_000, rng)
+        c = compare_covariances(linear, mc)
+        print(f"linearised vs Monte Carlo (20,000 samples) at {sigma} mm: relative Frobenius {c.relative_frobenius:.3f}, "
+              f"eigenvalues of L^-1/2 MC L^-1/2 in [{c.eigenvalue_range[0]:.3f}, {c.eigenvalue_range[1]:.3f}]")
+    trials, index = 300, np.repeat(np.arange(VERTEBRAE), 14)
+    a = (body + rng.normal(scale=100, size=(VERTEBRAE, 1, 3))).reshape(-1, 3)
+    turn = quaternion_to_matrix(rng.normal(size=(VERTEBRAE, 4)))
+    b = np.einsum("bij,bpj->bpi", turn, a.reshape(VERTEBRAE, 14, 3)).reshape(-1, 3)
+    ref = a + rng.normal(scale=SIGMA_MM, size=(trials,) + a.shape)
+    cur = b + rng.normal(scale=SIGMA_MM, size=(trials,) + a.shape)
+    iso = np.eye(3) * SIGMA_MM ** 2
+    clean = rigid_consistency(index, VERTEBRAE, ref, cur, iso, iso)
+    bad = rng.integers(0, len(a), trials)
+    shift = rng.normal(size=(trials, 3))
+    cur[np.arange(trials), bad] += 2.0 * shift / np.linalg.norm(shift, axis=1, keepdims=True)
+    dirty = rigid_consistency(index, VERTEBRAE, ref, cur, iso, iso)
+    found = dirty.flagged[np.arange(trials), bad]
+    print(f"consistency at {SIGMA_MM} mm noise, {VERTEBRAE} x 14 landmarks, {trials} trials: clean trials with a flag "
+          f"{np.mean(clean.flagged.any(-1) | clean.body_flagged.any(-1)):.1%}; injected 2 mm misreading found "
+          f"{found.mean():.1%}, other landmarks flagged in {np.mean(dirty.flagged.sum(-1) - found > 0):.1%} of trials; "
+          f"error estimate rms(dd)/2 = {np.nanmean(clean.body_error_estimate_mm):.3f} mm")
+
+
 if __name__ == "__main__":
     main()
+    calibration_figures()

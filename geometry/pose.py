@@ -79,9 +79,10 @@ def weighted_kabsch(body_points: np.ndarray, measured: np.ndarray, weights: np.n
     rotation : (N, 3, 3); translation : (N, 3) mm
     """
     total = np.maximum(weights.sum(axis=-1), 1e-300)[:, None]
-    centre_b = np.einsum("np,npi->ni", weights, body_points) / total
-    centre_y = np.einsum("np,npi->ni", weights, measured) / total
-    cross = np.einsum("np,npi,npj->nij", weights, body_points - centre_b[:, None], measured - centre_y[:, None])
+    centre_b = (weights[:, None, :] @ body_points)[:, 0] / total
+    centre_y = (weights[:, None, :] @ measured)[:, 0] / total
+    weighted_b = weights[..., None] * (body_points - centre_b[:, None])
+    cross = np.swapaxes(weighted_b, 1, 2) @ (measured - centre_y[:, None])
     u, _, vt = np.linalg.svd(cross)
     # reflection fix: det(V U^T) = -1 would give a mirror image (Umeyama 1991, eq. 39)
     sign = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
@@ -121,8 +122,8 @@ def point_moments(body_points: np.ndarray, measured: np.ndarray, weights: np.nda
     """Pose-independent moments of N fits: body_points, measured (N, P, 3) mm, weights (N, P, 3, 3)."""
     n, p = body_points.shape[:2]
     flat_w = np.swapaxes(weights.reshape(n, p, 9), 1, 2)
-    body2 = np.einsum("npx,npz->npxz", body_points, body_points).reshape(n, p, 9)
-    wy = np.einsum("npij,npj->npi", weights, measured)
+    body2 = (body_points[..., :, None] * body_points[..., None, :]).reshape(n, p, 9)
+    wy = (weights @ measured[..., None])[..., 0]
     return _Moments(weights.sum(axis=1), flat_w @ body_points, flat_w @ body2, wy.sum(axis=1),
                     np.swapaxes(body_points, 1, 2) @ wy)
 
@@ -175,8 +176,8 @@ def regularised(normal: np.ndarray) -> np.ndarray:
 def newton_refine(moments: _Moments, rotation: np.ndarray, translation: np.ndarray):
     """Newton iterations on SO(3) x R^3 with the full weights.
 
-    Returns rotation (N, 3, 3), translation (N, 3) mm, the normal matrix at the solution
-    (N, 6, 6) and the iterations taken (negative when the step tolerance was not met).
+    Returns rotation (N, 3, 3), translation (N, 3) mm, the normal matrix at the solution (from
+    the last iteration) (N, 6, 6) and the iterations taken (negative when the tolerance was not met).
     """
     for iteration in range(1, MAX_ITERATIONS + 1):
         normal, gradient, extra = normal_and_gradient(moments, rotation, translation)
@@ -186,15 +187,16 @@ def newton_refine(moments: _Moments, rotation: np.ndarray, translation: np.ndarr
         translation = translation + step[:, :3]
         rotation = rotvec_to_matrix(step[:, 3:]) @ rotation
         if np.max(np.abs(step[:, :3])) < STEP_TOLERANCE_MM and np.max(np.abs(step[:, 3:])) < STEP_TOLERANCE_RAD:
-            return rotation, translation, normal_and_gradient(moments, rotation, translation)[0], iteration
+            # the normal matrix of this iteration: the last step changes it by ~1e-7 relative
+            return rotation, translation, normal, iteration
     return rotation, translation, normal_and_gradient(moments, rotation, translation)[0], -MAX_ITERATIONS
 
 
 def spread_ratios(body_points, weights):
     """Second / first principal standard deviation of the weighted body points, (N,)."""
     total = np.maximum(weights.sum(axis=-1), 1e-300)[:, None]
-    centred = body_points - (np.einsum("np,npi->ni", weights, body_points) / total)[:, None]
-    scatter = np.einsum("np,npi,npj->nij", weights, centred, centred) / total[..., None]
+    centred = body_points - ((weights[:, None, :] @ body_points)[:, 0] / total)[:, None]
+    scatter = (np.swapaxes(weights[..., None] * centred, 1, 2) @ centred) / total[..., None]
     eig = np.clip(np.linalg.eigvalsh(scatter), 0, None)
     return np.sqrt(eig[:, 1] / np.maximum(eig[:, 2], 1e-300))
 
@@ -260,7 +262,7 @@ def _fit_chunk(body_points, measured, covariance, mask):
     scalar = np.where(mask, (weights[..., 0, 0] + weights[..., 1, 1] + weights[..., 2, 2]) / 3, 0.0)
     rotation, translation = weighted_kabsch(body_points, measured, scalar)
     # centre the measured points (a change of world origin) to keep the moment sums well scaled
-    origin = np.einsum("np,npi->ni", scalar, measured) / np.maximum(scalar.sum(axis=1), 1e-300)[:, None]
+    origin = (scalar[:, None, :] @ measured)[:, 0] / np.maximum(scalar.sum(axis=1), 1e-300)[:, None]
     moments = point_moments(body_points, measured - origin[:, None], weights)
     local = translation - origin
     iterations = 0
@@ -270,9 +272,9 @@ def _fit_chunk(body_points, measured, covariance, mask):
         rotation, local, normal, iterations = newton_refine(moments, rotation, local)
     else:
         normal = normal_and_gradient(moments, rotation, local)[0]
-    residual = measured - np.einsum("nij,npj->npi", rotation, body_points) - translation[:, None]
+    residual = measured - body_points @ np.swapaxes(rotation, 1, 2) - translation[:, None]
     residual = np.where(mask[..., None], residual, 0.0)
-    chi2 = np.einsum("npi,npij,npj->n", residual, weights, residual)
+    chi2 = np.sum(residual * (weights @ residual[..., None])[..., 0], axis=(1, 2))
     rms = np.sqrt(np.sum(residual ** 2, axis=(1, 2)) / np.maximum(mask.sum(axis=1), 1))
     return rotation, local + origin, normal, rms, chi2, spread_ratios(body_points, scalar), iterations
 
