@@ -161,7 +161,8 @@ class NodeSets:
     steps : (S,) int, 0..final; rotation : (S, B, 3, 3); translation : (S, B, 3) mm
     covariance : (S, B, 6, 6) tangent space (mm, rad), zero for prescribed and ground bodies
     source : (S, B) str: 'fit', 'prescribed', 'ground' or 'interpolated'
-    fits : PoseFit (K, B) of the measured postures (measurement frame); None in primary mode
+    fits : PoseFit (K, B) of the measured postures moved into the upright frame, covariance without the
+        registration's share (use these for relative poses); None without measured postures
     consistency : Consistency of each measured posture against the reference one (K-1 leading), or None
     """
 
@@ -177,7 +178,7 @@ class NodeSets:
     reference_posture: int | None
 
 
-def _pose_sources(model, mode, fits, measured_steps, prescribed):
+def _pose_sources(model, mode, fits, measured_steps, prescribed, registration_share=None):
     """Known poses per step: dict step -> (rotation (B,3,3), translation (B,3), cov (B,6,6), source (B,))."""
     known = {}
     b = len(model.bodies)
@@ -195,13 +196,16 @@ def _pose_sources(model, mode, fits, measured_steps, prescribed):
                                                               np.zeros((b, 6, 6)), np.full(b, "", dtype=object)))
         take = usable[k]
         rotation[take], translation[take] = fits.rotation[k][take], fits.translation[k][take]
-        cov[take] = fits.covariance[k][take]
+        cov[take] = fits.covariance[k][take] + registration_share[k][take]
         known[step] = (rotation, translation, cov, np.where(take, "fit", source).astype(object))
     return known
 
 
 def _registered(model, fits, registration, k):
-    """Fits of posture k moved into the upright frame, ``T' = G^-1 T``, with covariance.
+    """Fits of posture k moved into the upright frame, ``T' = G^-1 T``, and the registration's share.
+
+    Returns the moved PoseFit (its covariance the fit's own, turned into the upright frame) and
+    the covariance (B, 6, 6) that the registration adds to the absolute poses.
 
     With left perturbations of the fit (xi) and of the registration G (xi_g, independent: other
     landmarks), ``xi' = diag(G^T, G^T) xi + [[-G^T, G^T [t - g]x], [0, -G^T]] xi_g``. The
@@ -216,9 +220,9 @@ def _registered(model, fits, registration, k):
     zeros = np.zeros(rotation.shape)
     turn = np.broadcast_to(g_inv, rotation.shape)
     jac = np.block([[-turn, turn @ skew(np.nan_to_num(offset))], [zeros, -turn]])
-    covariance = covariance + jac @ registration.covariance[k] @ np.swapaxes(jac, -1, -2)
+    added = jac @ registration.covariance[k] @ np.swapaxes(jac, -1, -2)
     return PoseFit(rotation, translation, covariance, fits.rms_residual_mm[k], fits.chi2[k], fits.n_points[k],
-                   fits.spread_ratio[k], fits.status[k], fits.iterations)
+                   fits.spread_ratio[k], fits.status[k], fits.iterations), added
 
 
 def _stack_fits(parts: list[PoseFit]) -> PoseFit:
@@ -254,7 +258,7 @@ def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray |
     if mode not in MODES:
         raise ValueError(f"mode: expected one of {', '.join(MODES)}, found {mode!r}")
     measured_steps = [int(s) for s in measured_steps]
-    fits = registration = None
+    fits = registration = registration_share = None
     if measured is not None and len(measured_steps):
         registration = register_postures(model, measured, covariance)
         for k, ok in enumerate(registration.n_points >= 3):
@@ -263,8 +267,10 @@ def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray |
                                      f"(sacrum, pelvis); cannot register it to the upright frame",
                                      kind="no_ground", posture=k, step=measured_steps[k])
         raw = fit_postures(model, measured, covariance)
-        fits = _stack_fits([_registered(model, raw, registration, k) for k in range(len(measured_steps))])
-    known = _pose_sources(model, mode, fits, measured_steps, prescribed)
+        moved = [_registered(model, raw, registration, k) for k in range(len(measured_steps))]
+        fits = _stack_fits([m[0] for m in moved])
+        registration_share = np.stack([m[1] for m in moved])
+    known = _pose_sources(model, mode, fits, measured_steps, prescribed, registration_share)
     _check_known(model, known, final_step, fits, measured_steps)
     steps, rotation, translation, cov, source = _fill_steps(model, known, final_step)
     consistency, cons_postures, reference = _consistency(model, measured, covariance, measured_steps)

@@ -186,3 +186,23 @@ def test_registered_pose_covariance_is_calibrated(model):
     d2 = np.concatenate(d2)
     assert abs(d2.mean() - 6.0) < 0.4, d2.mean()
     assert d2.size == 60 * 18
+
+
+def test_relative_pose_covariance_from_fits_is_calibrated(model):
+    """Relative poses from NodeSets.fits (registration-free covariance): mean d^2 ~ 6."""
+    from geometry.uncertainty import mahalanobis_squared
+    rng = np.random.default_rng(10)
+    final = deformed_posture(model, seed=10)
+    sup = np.flatnonzero(~model.ground)
+    inf = model.inferior[sup]
+    true = pose.relative_poses(final[0][inf], final[1][inf], final[0][sup], final[1][sup])
+    d2 = []
+    for _ in range(40):
+        measured = np.stack([readings(model, model.rotation0, model.translation0, rng), readings(model, *final, rng)])
+        cov = np.broadcast_to(np.eye(3) * NOISE_MM ** 2, measured.shape + (3,))
+        fits = nodes.build_node_sets(model, 1, measured=measured, covariance=cov, measured_steps=[0, 1]).fits
+        r, t, c = pose.relative_poses(fits.rotation[1, inf], fits.translation[1, inf], fits.rotation[1, sup],
+                                      fits.translation[1, sup], fits.covariance[1, inf], fits.covariance[1, sup])
+        d2.append(mahalanobis_squared(pose.pose_errors(true[0], true[1], r, t), c))
+    d2 = np.concatenate(d2)
+    assert abs(d2.mean() - 6.0) < 0.4, d2.mean()
