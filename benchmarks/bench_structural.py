@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT / "tests" / "structural"))
 
 from solve.structural import analyse_increments  # noqa: E402
 from solve.structural.elements import constants_at_length, thick_beam_local  # noqa: E402
-from solve.structural.kinematics import exp_rotation, log_rotation, subdivide_motion  # noqa: E402
+from solve.structural.kinematics import log_rotation, subdivide_motion  # noqa: E402
 from solve.structural.synthetic import bend, synthetic_spine  # noqa: E402
 
 

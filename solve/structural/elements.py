@@ -119,14 +119,15 @@ def beam_properties(constants: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def beam_constant_problems(constants: np.ndarray, lengths_mm: np.ndarray | None = None,
-                           rtol: float = 1e-2) -> list[tuple[int, str, str, float]]:
+                           rtol: float = 1e-2, length_rtol: float | None = None) -> list[tuple[int, str, str, float]]:
     """Check K1..K6 sets for consistency (design note 7: they derive from E, G, A, I, L).
 
     Parameters
     ----------
     constants : (n, 6) ndarray
     lengths_mm : (n,) ndarray, optional: the endplate-to-endplate distances L must equal
-    rtol : relative tolerance
+    rtol : relative tolerance of the closure K5 + K6 = K4 L and of phi >= 0
+    length_rtol : relative tolerance of L against ``lengths_mm`` (default ``rtol``)
 
     Returns
     -------
@@ -135,6 +136,7 @@ def beam_constant_problems(constants: np.ndarray, lengths_mm: np.ndarray | None 
     """
     k = np.atleast_2d(np.asarray(constants, dtype=float))
     props = beam_properties(k)
+    length_rtol = rtol if length_rtol is None else length_rtol
     names = ("K1_N_per_mm", "K2_Nmm_per_rad", "K3_N_per_mm", "K4_N", "K5_Nmm_per_rad", "K6_Nmm_per_rad")
     problems = []
     for i in range(k.shape[0]):
@@ -149,7 +151,7 @@ def beam_constant_problems(constants: np.ndarray, lengths_mm: np.ndarray | None 
                              f"= {props['length_mm'][i]:.6g} mm", float(k[i, 4])))
         elif props["phi"][i] < -rtol:
             problems.append((i, names[5], f"K6 <= K5/2 = {k[i, 4] / 2:g} (phi >= 0)", float(k[i, 5])))
-        elif lengths_mm is not None and abs(props["length_mm"][i] / lengths_mm[i] - 1.0) > rtol:
+        elif lengths_mm is not None and abs(props["length_mm"][i] / lengths_mm[i] - 1.0) > length_rtol:
             problems.append((i, names[3], f"L = 2*K4/K3 equal to the endplate distance "
                              f"{lengths_mm[i]:.6g} mm", float(props["length_mm"][i])))
     return problems

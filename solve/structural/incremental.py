@@ -83,6 +83,42 @@ def _check_poses(model: SpineModel, positions: np.ndarray, rotations: np.ndarray
         raise ValueError(f"rotations: expected shape {positions.shape[:2] + (3, 3)}, found {rotations.shape}")
 
 
+def _bar_forces(model: SpineModel, geo, u, d_rot_minus_i, bar_active):
+    """Bar tensions (n, L, B) and activity, eq. 9-1..9-6 exactly and MJJ1 lines 273-302."""
+    d_bar = u[..., None, :] + matvec(d_rot_minus_i[..., None, :, :], geo.bar_arm_superior)
+    length0 = np.linalg.norm(geo.bar_vector, axis=-1)
+    e = geo.bar_vector / length0[..., None]
+    length1 = np.linalg.norm(geo.bar_vector + d_bar, axis=-1)
+    # MJJ1 lines 273-281; a change below 1e-12 of the length is round-off, not shortening
+    active = model.bar_takes_compression | (length1 >= length0 * (1.0 - 1e-12))
+    if bar_active is not None:
+        active = np.broadcast_to(bar_active, active.shape)
+    tension = model.bar_stiffness * np.sum(e * d_bar, axis=-1) * active      # MJJ1 lines 291-302
+    return tension, active, tension[..., None] * e                           # last: force at the superior end
+
+
+def _disc_forces(geo, u, d_rot_minus_i, rotvec):
+    """Disc end actions: local 12-vector (n, L, 12) and world (n, L, 4, 3) (MJJ1 lines 369-397)."""
+    d_disc = u + matvec(d_rot_minus_i, geo.disc_arm_superior)       # node 1 = superior endplate moves
+    frame = geo.disc_frame
+    local_disp = np.concatenate([matvec(frame, d_disc), matvec(frame, rotvec)], axis=-1)
+    local = matvec(thick_beam_local(geo.disc_constants)[..., :6], local_disp)
+    return local, local.reshape(local.shape[:-1] + (4, 3)) @ frame      # C^T f per end
+
+
+def _to_primary_nodes(geo, f_bar, disc_ends):
+    """R^T f: element end forces to the two primary nodes (MJJ1 lines 307-317, 425-451), one cross product."""
+    arms = np.concatenate([geo.bar_arm_superior, geo.disc_arm_superior[..., None, :],
+                           geo.bar_arm_inferior, geo.disc_arm_inferior[..., None, :]], axis=-2)
+    forces = np.concatenate([f_bar, disc_ends[..., :1, :], -f_bar, disc_ends[..., 2:3, :]], axis=-2)
+    moments = cross(arms, forces)
+    n_end = f_bar.shape[-2] + 1
+    force_s = forces[..., :n_end, :].sum(axis=-2)
+    moment_s = moments[..., :n_end, :].sum(axis=-2) + disc_ends[..., 1, :]
+    moment_b = moments[..., n_end:, :].sum(axis=-2) + disc_ends[..., 3, :]
+    return force_s, moment_s, -force_s, moment_b           # exact: bars and beam self-equilibrated
+
+
 def level_forces(model: SpineModel, start_positions, start_rotations, end_positions, end_rotations,
                  bar_active=None):
     """Element forces and the level force systems of one set of increments.
@@ -108,40 +144,13 @@ def level_forces(model: SpineModel, start_positions, start_rotations, end_positi
                                                  end_rotations, s, b)
     geo = level_geometry(model, start_positions, start_rotations)
     d_rot_minus_i = d_rot - np.eye(3)
-    # eq. 9-1..9-6 exactly: displacement of the superior bar ends (inferior ends stay)
-    d_bar = u[..., None, :] + matvec(d_rot_minus_i[..., None, :, :], geo.bar_arm_superior)
-    length0 = np.linalg.norm(geo.bar_vector, axis=-1)
-    e = geo.bar_vector / length0[..., None]
-    length1 = np.linalg.norm(geo.bar_vector + d_bar, axis=-1)
-    # MJJ1 lines 273-281; a change below 1e-12 of the length is round-off, not shortening
-    active = model.bar_takes_compression | (length1 >= length0 * (1.0 - 1e-12))
-    if bar_active is not None:
-        active = np.broadcast_to(bar_active, active.shape)
-    bar_force = model.bar_stiffness * np.sum(e * d_bar, axis=-1) * active  # MJJ1 lines 291-302
-    f_bar = bar_force[..., None] * e                                       # applied at the superior end
-    # disc: node 1 = superior endplate (moves), node 2 = inferior endplate (held)
-    d_disc = u + matvec(d_rot_minus_i, geo.disc_arm_superior)
-    frame = geo.disc_frame
-    local_disp = np.concatenate([matvec(frame, d_disc), matvec(frame, rotvec)], axis=-1)
-    disc_local = matvec(thick_beam_local(geo.disc_constants)[..., :6], local_disp)
-    ends = disc_local.reshape(disc_local.shape[:-1] + (4, 3)) @ frame    # C^T f per end
-    # R^T f: every element end force to its primary node, one cross product for all ends
-    arms = np.concatenate([geo.bar_arm_superior, geo.disc_arm_superior[..., None, :],
-                           geo.bar_arm_inferior, geo.disc_arm_inferior[..., None, :]], axis=-2)
-    forces = np.concatenate([f_bar, ends[..., :1, :], -f_bar, ends[..., 2:3, :]], axis=-2)
-    moments = cross(arms, forces)
-    n_end = f_bar.shape[-2] + 1
-    force_s = forces[..., :n_end, :].sum(axis=-2)
-    moment_s = moments[..., :n_end, :].sum(axis=-2) + ends[..., 1, :]
-    force_b = -force_s                                                   # exact: bars and beam self-equilibrated
-    moment_b = moments[..., n_end:, :].sum(axis=-2) + ends[..., 3, :]
+    bar_force, active, f_bar = _bar_forces(model, geo, u, d_rot_minus_i, bar_active)
+    disc_local, disc_ends = _disc_forces(geo, u, d_rot_minus_i, rotvec)
+    parts = np.stack(_to_primary_nodes(geo, f_bar, disc_ends), axis=-2)
     # turn with the inferior body to the deformed orientation (MJJ1 lines 463-483)
-    turned = np.stack([force_s, moment_s, force_b, moment_b], axis=-2) @ np.swapaxes(carry, -1, -2)
-    force_s, moment_s, force_b, moment_b = (turned[..., i, :] for i in range(4))
-    ps0, pb0 = start_positions[..., s, :], start_positions[..., b, :]
-    ps1, pb1 = end_positions[..., s, :], end_positions[..., b, :]
-    carried_ps = pb1 + matvec(carry, ps0 - pb0)
-    moment_s = moment_s + cross(carried_ps - ps1, force_s)
+    force_s, moment_s, force_b, moment_b = np.moveaxis(parts @ np.swapaxes(carry, -1, -2), -2, 0)
+    carried_ps = end_positions[..., b, :] + matvec(carry, start_positions[..., s, :] - start_positions[..., b, :])
+    moment_s = moment_s + cross(carried_ps - end_positions[..., s, :], force_s)
     return {"superior": np.concatenate([force_s, moment_s], axis=-1),
             "inferior": np.concatenate([force_b, moment_b], axis=-1),
             "bar_force": bar_force, "bar_active": active, "disc_end_forces": disc_local,

@@ -98,13 +98,11 @@ def unit_element_stiffness(frame: PlaneFrame) -> np.ndarray:
     axial = a / length
     k[:, 0, 0] = k[:, 3, 3] = axial
     k[:, 0, 3] = k[:, 3, 0] = -axial
-    b = np.array([[12, 6, -12, 6], [6, 4, -6, 2], [-12, -6, 12, -6], [6, 2, -6, 4]], float)
-    scale = np.stack([length**-3, length**-2, length**-3, length**-2], axis=1)  # rows v1, t1, v2, t2
-    idx = [1, 2, 4, 5]
+    # eq. 8-12 on the local DOFs (v1, theta1, v2, theta2)
+    coeff = np.array([[12, 6, -12, 6], [6, 4, -6, 2], [-12, -6, 12, -6], [6, 2, -6, 4]], float)
     powers = np.array([[3, 2, 3, 2], [2, 1, 2, 1], [3, 2, 3, 2], [2, 1, 2, 1]])
-    bend = i[:, None, None] * b / length[:, None, None] ** powers
-    k[:, np.ix_(idx, idx)[0], np.ix_(idx, idx)[1]] = bend
-    del scale
+    idx = np.array([1, 2, 4, 5])
+    k[:, idx[:, None], idx[None, :]] = i[:, None, None] * coeff / length[:, None, None] ** powers
     t = _transform(c, s)
     return np.swapaxes(t, 1, 2) @ k @ t
 

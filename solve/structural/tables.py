@@ -15,7 +15,11 @@ from solve.structural.level import SpineModel
 
 DISC_K = ("K1_N_per_mm", "K2_Nmm_per_rad", "K3_N_per_mm", "K4_N", "K5_Nmm_per_rad", "K6_Nmm_per_rad")
 MIN_ELEMENT_LENGTH_MM = 1e-3
-DISC_LENGTH_RTOL = 1e-2
+DISC_CLOSURE_RTOL = 1e-2
+# Measured poses put the endplates a little off the model (0.08 mm on a 4 mm disc is 2 %); the disc
+# constants are re-derived at the actual length (elements.constants_at_length), so only a gross
+# mismatch (a wrong landmark) is an error here.
+DISC_LENGTH_RTOL = 0.5
 
 
 class TableRowError(ValueError):
@@ -82,7 +86,7 @@ def model_from_tables(elements: pd.DataFrame, discs: pd.DataFrame, arms: dict[st
     constants = discs[list(DISC_K)].to_numpy(float)
     lengths = np.linalg.norm(positions[sup] + np.einsum("lij,lj->li", rotations[sup], disc_s)
                              - positions[inf] - np.einsum("lij,lj->li", rotations[inf], disc_i), axis=1)
-    problems = beam_constant_problems(constants, lengths, rtol=DISC_LENGTH_RTOL)
+    problems = beam_constant_problems(constants, lengths, rtol=DISC_CLOSURE_RTOL, length_rtol=DISC_LENGTH_RTOL)
     if problems:
         row, column, expected, found = problems[0]
         raise TableRowError("discs", row, column, "K1..K6 unusable", expected, found)

@@ -3,9 +3,13 @@
 NODES_DIR holds primary.csv (``step, body, X_mm .. qz``, step 0 = upright) and
 optionally secondary.csv (``step, landmark, body, X_mm, Y_mm, Z_mm``) from the
 geometry stage. Each step after 0 is one increment (``--increments`` splits
-each into more). Bar and disc ends are fixed in their bodies: their
-body-frame positions come from the step-0 secondary nodes when present
-(the thesis needs only the initial secondary nodes), else from landmarks.csv.
+each into more). Bar and disc ends are fixed in their bodies at the
+body-frame points of landmarks.csv (the model the poses were fitted with);
+``--arms secondary`` takes them from the step-0 secondary nodes instead, as
+the thesis did with its initial secondary nodes (measured points: their noise
+then enters the element geometry). Disc constants are re-derived at the
+actual endplate distance of each increment; summary.json reports how far the
+step-0 distances are from L = 2 K4/K3 of discs.csv.
 
 Writes to OUT_DIR (atomically; nothing on error): applied_forces.csv,
 applied_forces_total.csv, element_forces.csv, joint_reactions.csv,
@@ -25,6 +29,8 @@ import numpy as np
 import pandas as pd
 
 from solve.structural import analyse_increments
+from solve.structural.elements import beam_properties
+from solve.structural.level import level_geometry
 from solve.structural.incremental import resultant
 from solve.structural.kinematics import quaternions_to_matrices, subdivide_motion
 from solve.structural.tables import TableRowError, level_order, model_from_tables
@@ -46,6 +52,9 @@ def register(subparsers) -> None:
     p.add_argument("nodes", metavar="NODES_DIR", help="node set folder with primary.csv (+ secondary.csv)")
     p.add_argument("--subject", required=True, metavar="SUBJECT_DIR", help="subject folder (elements.csv, discs.csv)")
     p.add_argument("-o", "--out", required=True, metavar="OUT_DIR", help="output folder (replaced atomically)")
+    p.add_argument("--arms", choices=("subject", "secondary"), default="subject",
+                   help="body-frame element ends from landmarks.csv or from the step-0 secondary nodes "
+                        "(mm); default subject")
     p.add_argument("--increments", type=int, default=1,
                    help="increments per step, motion split along each level's screw (count); default 1")
     p.set_defaults(func=run)
@@ -75,8 +84,8 @@ def _chain_poses(poses, steps, subject, chain):
     return np.array(pos), np.array(rot)
 
 
-def _arms(subject, secondary, chain, positions, rotations):
-    """Body-frame point of every landmark of the chain bodies, step-0 secondary nodes first."""
+def _arms(subject, secondary, chain, positions, rotations, use_secondary=False):
+    """Body-frame point of every landmark of the chain bodies (secondary nodes checked, used if asked)."""
     index = {b: i for i, b in enumerate(chain)}
     lm = subject.landmarks
     arms = {name: np.array([x, y, z], float) for name, body, x, y, z in
@@ -90,18 +99,19 @@ def _arms(subject, secondary, chain, positions, rotations):
             if body != known:
                 raise row_error(secondary, int(here.index[k]), "body", "landmark on another body",
                                 expected=known, found=body)
-            i = index[body]
-            world = here.iloc[k][["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
-            arms[name] = rotations[0, i].T @ (world - positions[0, i])
+            if use_secondary:
+                i = index[body]
+                world = here.iloc[k][["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+                arms[name] = rotations[0, i].T @ (world - positions[0, i])
     return arms
 
 
-def build_model(subject, secondary, positions_fn):
+def build_model(subject, secondary, positions_fn, use_secondary=False):
     """The SpineModel and chain poses of a subject; table errors as one-line InputErrors."""
     landmark_body = dict(zip(subject.landmarks["landmark"], subject.landmarks["body"]))
     _, chain = level_order(subject.discs, landmark_body)
     positions, rotations = positions_fn(chain)
-    arms = _arms(subject, secondary, chain, positions, rotations)
+    arms = _arms(subject, secondary, chain, positions, rotations, use_secondary)
     kinds = dict(zip(subject.bodies["body"], subject.bodies["kind"]))
     try:
         model = model_from_tables(subject.elements, subject.discs, arms, landmark_body, positions[0], rotations[0],
@@ -167,7 +177,15 @@ def _total_reactions(model, subject, result) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def summary(model, result, positions) -> dict:
+def disc_length_mismatch(model, positions, rotations) -> float:
+    """Largest relative difference of the step-0 endplate distances from L = 2 K4/K3 of discs.csv."""
+    geo = level_geometry(model, positions[0], rotations[0])
+    gap = positions[0, model.superior] - positions[0, model.inferior]
+    length = np.linalg.norm(geo.disc_arm_inferior - geo.disc_arm_superior - gap, axis=-1)
+    return float(np.abs(length / beam_properties(model.disc_constants)["length_mm"] - 1.0).max())
+
+
+def summary(model, result, positions, rotations) -> dict:
     """Key figures of the analysis (also printed)."""
     total = result.applied_total
     eq = resultant(total, positions[-1], about=positions[-1, -1])
@@ -181,7 +199,8 @@ def summary(model, result, positions) -> dict:
             "max_applied_force_N": float(np.abs(total[:, :3]).max()),
             "max_applied_moment_Nmm": float(np.abs(total[:, 3:]).max()),
             "lowest_joint": model.level_names[-1], "lowest_joint_reaction_total": dict(zip(WRENCH, map(float, l5))),
-            "equilibrium_residual_relative": float(np.abs(eq).max() / scale)}
+            "equilibrium_residual_relative": float(np.abs(eq).max() / scale),
+            "disc_length_vs_table_max_relative": disc_length_mismatch(model, positions, rotations)}
 
 
 def run(args) -> int:
@@ -192,12 +211,13 @@ def run(args) -> int:
     poses, secondary = read_node_source(args.nodes)
     steps = check_steps(poses)
     model, positions, rotations = build_model(subject, secondary,
-                                              lambda chain: _chain_poses(poses, steps, subject, chain))
+                                              lambda chain: _chain_poses(poses, steps, subject, chain),
+                                              use_secondary=args.arms == "secondary")
     if args.increments > 1:
         positions, rotations = subdivide_motion(positions, rotations, args.increments, model.superior, model.inferior)
     result = analyse_increments(model, positions, rotations)
     tables = result_tables(model, subject, result, result.applied.shape[0])
-    info = summary(model, result, positions)
+    info = summary(model, result, positions, rotations)
     with staged_folder(args.out) as folder:
         for name, table in tables.items():
             table.to_csv(Path(folder) / name, index=False, float_format="%.9g")
@@ -210,5 +230,6 @@ def run(args) -> int:
     print(f"  max applied force {info['max_applied_force_N']:.1f} N, moment {info['max_applied_moment_Nmm']:.0f} N mm")
     print(f"  {info['lowest_joint']} reaction change: F = ({l5['Fx_N']:.1f}, {l5['Fy_N']:.1f}, {l5['Fz_N']:.1f}) N, "
           f"M = ({l5['Mx_Nmm']:.0f}, {l5['My_Nmm']:.0f}, {l5['Mz_Nmm']:.0f}) N mm")
-    print(f"  global equilibrium residual {info['equilibrium_residual_relative']:.1e} (relative)")
+    print(f"  global equilibrium residual {info['equilibrium_residual_relative']:.1e} (relative); step-0 disc "
+          f"lengths within {100 * info['disc_length_vs_table_max_relative']:.1f} % of discs.csv")
     return 0

@@ -1,7 +1,6 @@
 """``spinal structural`` on the sample subject, and a corpus of malformed inputs (exit 2, one line, no output)."""
 
 import json
-import re
 import shutil
 from pathlib import Path
 
@@ -198,3 +197,26 @@ def test_more_increments_change_little_for_the_sample(nodes_dir, tmp_path):
     a = pd.read_csv(out1 / "applied_forces_total.csv").iloc[:, 1:].to_numpy()
     b = pd.read_csv(out4 / "applied_forces_total.csv").iloc[:, 1:].to_numpy()
     assert np.abs(a - b).max() / np.abs(b).max() < 0.2
+
+
+def test_arms_from_secondary_nodes_match_the_subject(nodes_dir, tmp_path):
+    """Step-0 secondary nodes placed at the subject's points give the same answer with --arms secondary."""
+    primary = pd.read_csv(nodes_dir / "primary.csv")
+    marks = pd.read_csv(SUBJECT / "landmarks.csv", comment="#")
+    upright = primary[primary["step"] == 0].set_index("body")
+    rows = []
+    for name, body, x, y, z in marks[["landmark", "body", "x_mm", "y_mm", "z_mm"]].itertuples(index=False):
+        if body in upright.index:
+            pose = upright.loc[body]
+            r = quaternions_to_matrices(pose[["qw", "qx", "qy", "qz"]].to_numpy(float))
+            w = r @ np.array([x, y, z]) + pose[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+            rows.append({"step": 0, "landmark": name, "body": body, "X_mm": w[0], "Y_mm": w[1], "Z_mm": w[2]})
+    nodes = tmp_path / "nodes"
+    shutil.copytree(nodes_dir, nodes)
+    pd.DataFrame(rows).to_csv(nodes / "secondary.csv", index=False)
+    outs = []
+    for arms in ("subject", "secondary"):
+        out = tmp_path / arms
+        assert main(["structural", str(nodes), "--subject", str(SUBJECT), "-o", str(out), "--arms", arms]) == 0
+        outs.append(pd.read_csv(out / "applied_forces_total.csv").iloc[:, 1:].to_numpy())
+    assert np.abs(outs[0] - outs[1]).max() < 1e-6 * np.abs(outs[0]).max()
