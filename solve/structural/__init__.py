@@ -9,5 +9,8 @@ incremental inverse analysis of MJJ1 (:mod:`.incremental`), the forward solve
 
 from solve.structural.level import SpineModel, level_stiffness, global_stiffness
 from solve.structural.incremental import IncrementalResult, analyse_increments
+from solve.structural.forward import ForwardResult, solve_forward
+from solve.structural.reversal import PlaneFrame, ReversalResult, reversal_iteration
 
-__all__ = ["SpineModel", "level_stiffness", "global_stiffness", "IncrementalResult", "analyse_increments"]
+__all__ = ["SpineModel", "level_stiffness", "global_stiffness", "IncrementalResult", "analyse_increments",
+           "ForwardResult", "solve_forward", "PlaneFrame", "ReversalResult", "reversal_iteration"]
