@@ -164,6 +164,7 @@ class NodeSets:
     fits : PoseFit (K, B) of the measured postures moved into the upright frame, covariance without the
         registration's share (use these for relative poses); None without measured postures
     consistency : Consistency of each measured posture against the reference one (K-1 leading), or None
+    registration : PoseFit (K,) upright frame -> measurement frame of each posture, or None
     """
 
     model: BodyModel
@@ -176,6 +177,13 @@ class NodeSets:
     consistency: Consistency | None
     consistency_postures: tuple
     reference_posture: int | None
+    registration: PoseFit | None = None
+
+    def registered_landmarks(self, measured: np.ndarray, covariance: np.ndarray, posture: int):
+        """Readings of measured posture ``posture`` in the upright frame: points (L, 3) mm, covariances."""
+        g = self.registration.rotation[posture]
+        points = (measured - self.registration.translation[posture]) @ g
+        return points, np.swapaxes(g, 0, 1) @ covariance @ g
 
 
 def _pose_sources(model, mode, fits, measured_steps, prescribed, registration_share=None):
@@ -274,7 +282,8 @@ def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray |
     _check_known(model, known, final_step, fits, measured_steps)
     steps, rotation, translation, cov, source = _fill_steps(model, known, final_step)
     consistency, cons_postures, reference = _consistency(model, measured, covariance, measured_steps)
-    return NodeSets(model, steps, rotation, translation, cov, source, fits, consistency, cons_postures, reference)
+    return NodeSets(model, steps, rotation, translation, cov, source, fits, consistency, cons_postures, reference,
+                    registration)
 
 
 def _check_known(model, known, final_step, fits, measured_steps):

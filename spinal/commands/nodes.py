@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from geometry.nodes import MODES, BodyModel, NodeInputError, NodeSets, body_model, build_node_sets
 from geometry.nodes import consistency_table, primary_table, secondary_table
 from geometry.pose import FitStatus
-from geometry.rotations import quaternion_to_matrix
+from geometry.rotations import matrix_to_quaternion, quaternion_to_matrix
 from spinal.errors import InputError
 from spinal.landmarks_io import LandmarkReadings, read_landmarks, readings_error
 from spinal.nodes_io import write_node_tables
@@ -51,6 +53,9 @@ def register(subparsers) -> None:
                         help="pose source: landmarks (fit every body), primary (prescribed poses only, thesis MJJ3), "
                              "mixed (fit where a body has >= 3 usable landmarks, prescribed otherwise). "
                              "Default: mixed with --poses, landmarks without")
+    parser.add_argument("--record", metavar="FILE.rrd", default=None,
+                        help="also write a rerun recording of this stage (landmarks in the upright frame with "
+                             "3-sigma ellipsoids, each body's pose and nodes per step, the summary). Default: none")
     parser.add_argument("-o", "--output", required=True, metavar="NODES_DIR",
                         help="output folder (required): primary.csv, secondary.csv, consistency.csv; each file is "
                              "replaced only when everything succeeded")
@@ -269,12 +274,46 @@ def compute_nodes(landmarks, subject, *, steps=None, upright=None, final=None, p
     return NodesRun(nodes, readings, chosen)
 
 
+def record_nodes(path, result: NodesRun) -> None:
+    """Write the stage's rerun recording (entity tree of spinal.record) to ``path`` atomically."""
+    from spinal.record import Recorder  # deferred: rerun is only needed with --record
+
+    target = Path(path)
+    partial = target.with_name(f".{target.name}.partial")
+    nodes, model = result.nodes, result.nodes.model
+    frames = {b: model.body_frame[model.landmark_body == i] for i, b in enumerate(model.bodies)}
+    quats = matrix_to_quaternion(nodes.rotation)
+    measured_at = {step: n for n, step in enumerate(result.chosen.steps)}
+    recorder = Recorder(partial)
+    try:
+        for step in nodes.steps:
+            recorder.set_step(int(step))
+            if int(step) in measured_at and nodes.registration is not None:
+                n = measured_at[int(step)]
+                k = result.chosen.indices[n]
+                read = np.isfinite(result.readings.measured[k, :, 0])
+                points, cov = nodes.registered_landmarks(result.readings.measured[k][read],
+                                                         result.readings.covariance[k][read], n)
+                recorder.landmarks(points, [model.landmarks[i] for i in np.flatnonzero(read)], cov)
+            recorder.vertebrae(model.bodies, nodes.translation[step], quats[step], frames)
+        lines = result.summary()
+        recorder.summary("## spinal nodes\n\n" + "\n".join(f"- {line}" for line in lines),
+                         {"geometry.steps": int(nodes.steps[-1]),
+                          "geometry.flagged_landmarks": int(0 if nodes.consistency is None
+                                                            else nodes.consistency.flagged.sum())})
+    finally:
+        recorder.close()
+    os.replace(partial, target)
+
+
 def run(args) -> int:
     """Entry point of ``spinal nodes``."""
     result = compute_nodes(args.landmarks, args.subject, steps=args.steps, upright=args.upright, final=args.final,
                            poses=args.poses, mode=args.mode)
     primary, secondary, consistency = result.tables()
     write_node_tables(args.output, primary, secondary, consistency)
+    if args.record:
+        record_nodes(args.record, result)
     for line in result.summary():
         print(f"spinal nodes: {line}" if line.startswith("warning") else line,
               file=sys.stderr if line.startswith("warning") else sys.stdout)

@@ -205,3 +205,15 @@ def test_mixed_mode_fills_a_vertebra_from_the_pose_file(tmp_path, capsys):
                                  "--steps", "1")
     assert status == 0, err
     assert "17 of 18 vertebrae fitted" in out
+
+
+def test_record_holds_the_stage_entities(tmp_path, capsys):
+    from spinal.review import read_recording
+    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
+    recording = tmp_path / "nodes.rrd"
+    status, _, err = run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1", "--record", str(recording))
+    assert status == 0, err
+    contents = read_recording(recording)
+    assert contents.steps["/world/vertebrae/T5"] == [0, 1] and contents.steps["/world/landmarks"] == [0, 1]
+    assert "/world/landmarks/uncertainty" in contents.steps and contents.numbers["geometry.steps"] == 1
+    assert not list(tmp_path.glob(".*partial*"))
