@@ -49,9 +49,12 @@ def register(subparsers) -> None:
     """Add the ``structural`` subcommand."""
     p = subparsers.add_parser("structural", help="structural analysis: forces holding a deformed spine (thesis ch. 9)",
                               description=__doc__)
-    p.add_argument("nodes", metavar="NODES_DIR", help="node set folder with primary.csv (+ secondary.csv)")
-    p.add_argument("--subject", required=True, metavar="SUBJECT_DIR", help="subject folder (elements.csv, discs.csv)")
-    p.add_argument("-o", "--out", required=True, metavar="OUT_DIR", help="output folder (replaced atomically)")
+    p.add_argument("nodes", metavar="NODES_DIR",
+                   help="node set folder with primary.csv (+ secondary.csv); positions mm, quaternions")
+    p.add_argument("--subject", required=True, metavar="SUBJECT_DIR",
+                   help="subject folder (elements.csv N/mm, discs.csv K1..K6, landmarks.csv mm); required")
+    p.add_argument("-o", "--out", required=True, metavar="OUT_DIR",
+                   help="output folder, replaced atomically (forces N, moments N mm); required")
     p.add_argument("--arms", choices=("subject", "secondary"), default="subject",
                    help="body-frame element ends from landmarks.csv or from the step-0 secondary nodes "
                         "(mm); default subject")
