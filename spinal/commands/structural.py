@@ -206,27 +206,48 @@ def summary(model, result, positions, rotations) -> dict:
             "disc_length_vs_table_max_relative": disc_length_mismatch(model, positions, rotations)}
 
 
-def run(args) -> int:
-    """Run the analysis and write the outputs; returns the exit status."""
-    if args.increments < 1:
-        raise InputError(None, "bad option", key="--increments", expected="an integer >= 1", found=args.increments)
-    subject = load_subject(args.subject)
-    poses, secondary = read_node_source(args.nodes)
+def analyse_node_set(subject, poses: pd.DataFrame, secondary: pd.DataFrame | None, increments: int = 1,
+                     arms: str = "subject"):
+    """The whole analysis of a node set, for ``spinal structural`` and ``spinal run``.
+
+    Parameters
+    ----------
+    subject : spinal.subject.Subject
+    poses : primary nodes (``step, body, X_mm .. qz``), steps 0..n, from :func:`spinal.lp_io.read_node_source`
+    secondary : secondary nodes or None
+    increments : increments per step (screw subdivision), >= 1
+    arms : 'subject' (landmarks.csv) or 'secondary' (step-0 secondary nodes)
+
+    Returns
+    -------
+    tables : dict file name -> DataFrame; info : dict (summary.json); result : IncrementalResult;
+    model : SpineModel; positions, rotations : the poses analysed (after subdivision)
+    """
+    if int(increments) != increments or increments < 1:
+        raise InputError(None, "bad option", key="--increments", expected="an integer >= 1", found=increments)
     steps = check_steps(poses)
     model, positions, rotations = build_model(subject, secondary,
                                               lambda chain: _chain_poses(poses, steps, subject, chain),
-                                              use_secondary=args.arms == "secondary")
-    if args.increments > 1:
-        positions, rotations = subdivide_motion(positions, rotations, args.increments, model.superior, model.inferior)
+                                              use_secondary=arms == "secondary")
+    if increments > 1:
+        positions, rotations = subdivide_motion(positions, rotations, int(increments), model.superior, model.inferior)
     result = analyse_increments(model, positions, rotations)
     tables = result_tables(model, subject, result, result.applied.shape[0])
-    info = summary(model, result, positions, rotations)
-    with staged_folder(args.out) as folder:
+    return tables, summary(model, result, positions, rotations), result, model, positions, rotations
+
+
+def write_outputs(out: str | Path, tables: dict, info: dict) -> None:
+    """Write the tables and summary.json into ``out``, replacing it atomically."""
+    with staged_folder(out) as folder:
         for name, table in tables.items():
             table.to_csv(Path(folder) / name, index=False, float_format="%.9g")
         (Path(folder) / "summary.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+
+
+def print_summary(info: dict, out) -> None:
+    """The printed summary of one analysis."""
     l5 = info["lowest_joint_reaction_total"]
-    print(f"structural: {info['levels']} levels, {info['increments']} increments -> {args.out}")
+    print(f"structural: {info['levels']} levels, {info['increments']} increments -> {out}")
     print(f"  bar force: max {info['max_bar_force_total_N']:.1f} N summed over increments "
           f"({info['max_bar_force_increment_N']:.1f} N in one increment); min AF force {info['min_af_force_N']:.1f} N, "
           f"{info['slack_bars_last_increment']} slack bars in the last increment")
@@ -235,4 +256,15 @@ def run(args) -> int:
           f"M = ({l5['Mx_Nmm']:.0f}, {l5['My_Nmm']:.0f}, {l5['Mz_Nmm']:.0f}) N mm")
     print(f"  global equilibrium residual {info['equilibrium_residual_relative']:.1e} (relative); step-0 disc "
           f"lengths within {100 * info['disc_length_vs_table_max_relative']:.1f} % of discs.csv")
+
+
+def run(args) -> int:
+    """Run the analysis and write the outputs; returns the exit status."""
+    if args.increments < 1:
+        raise InputError(None, "bad option", key="--increments", expected="an integer >= 1", found=args.increments)
+    subject = load_subject(args.subject)
+    poses, secondary = read_node_source(args.nodes)
+    tables, info, *_ = analyse_node_set(subject, poses, secondary, args.increments, args.arms)
+    write_outputs(args.out, tables, info)
+    print_summary(info, args.out)
     return 0
