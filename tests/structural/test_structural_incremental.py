@@ -109,3 +109,20 @@ def test_bad_shapes_raise(spine):
     model, p, r = spine
     with pytest.raises(ValueError, match="positions"):
         analyse_increments(model, p[None], r[None])
+
+
+def test_distraction_of_one_level_signs():
+    """Pulling L5 off the sacrum along the disc: disc and bars in tension, applied force points away."""
+    from solve.structural.synthetic import synthetic_spine
+    from solve.structural.elements import beam_properties
+    model, p, r = synthetic_spine(1)
+    axis = (p[0] + r[0] @ model.disc_arm_superior[0]) - (p[1] + r[1] @ model.disc_arm_inferior[0])
+    axis /= np.linalg.norm(axis)
+    p1 = p.copy()
+    p1[0] += 0.01 * axis
+    res = analyse_increments(model, np.stack([p, p1]), np.stack([r, r]))
+    k1 = model.disc_constants[0, 0] * beam_properties(model.disc_constants[0])["length_mm"] / (
+        np.linalg.norm(p[0] + r[0] @ model.disc_arm_superior[0] - p[1] - r[1] @ model.disc_arm_inferior[0]))
+    assert res.disc_end_forces[0, 0, 6] == pytest.approx(k1 * 0.01, rel=1e-6)     # axial tension +
+    assert np.all(res.bar_force[0, 0] > 0)
+    assert res.applied[0, 0, :3] @ axis > 0 and res.joint_reaction[0, 0, :3] @ axis < 0
