@@ -117,6 +117,10 @@ class _Moments:
     weighted_y: np.ndarray
     body_weighted_y: np.ndarray
 
+    def take(self, index: np.ndarray) -> "_Moments":
+        """The moments of the fits ``index`` only."""
+        return _Moments(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
+
 
 def point_moments(body_points: np.ndarray, measured: np.ndarray, weights: np.ndarray) -> _Moments:
     """Pose-independent moments of N fits: body_points, measured (N, P, 3) mm, weights (N, P, 3, 3)."""
@@ -174,22 +178,31 @@ def regularised(normal: np.ndarray) -> np.ndarray:
 
 
 def newton_refine(moments: _Moments, rotation: np.ndarray, translation: np.ndarray):
-    """Newton iterations on SO(3) x R^3 with the full weights.
+    """Newton iterations on SO(3) x R^3 with the full weights, each fit until its own step is small.
 
     Returns rotation (N, 3, 3), translation (N, 3) mm, the normal matrix at the solution (from
-    the last iteration) (N, 6, 6) and the iterations taken (negative when the tolerance was not met).
+    each fit's last iteration) (N, 6, 6) and the iterations taken (negative when some fit did not
+    meet the tolerance within MAX_ITERATIONS).
     """
+    rotation, translation = rotation.copy(), translation.copy()
+    normal_out = np.empty((len(rotation), 6, 6))
+    active = np.arange(len(rotation))
     for iteration in range(1, MAX_ITERATIONS + 1):
-        normal, gradient, extra = normal_and_gradient(moments, rotation, translation)
+        part = moments if len(active) == len(rotation) else moments.take(active)
+        normal, gradient, extra = normal_and_gradient(part, rotation[active], translation[active])
         hessian = normal.copy()
         hessian[:, 3:, 3:] += extra
         step = np.linalg.solve(regularised(hessian), gradient[..., None])[..., 0]
-        translation = translation + step[:, :3]
-        rotation = rotvec_to_matrix(step[:, 3:]) @ rotation
-        if np.max(np.abs(step[:, :3])) < STEP_TOLERANCE_MM and np.max(np.abs(step[:, 3:])) < STEP_TOLERANCE_RAD:
-            # the normal matrix of this iteration: the last step changes it by ~1e-7 relative
-            return rotation, translation, normal, iteration
-    return rotation, translation, normal_and_gradient(moments, rotation, translation)[0], -MAX_ITERATIONS
+        translation[active] += step[:, :3]
+        rotation[active] = rotvec_to_matrix(step[:, 3:]) @ rotation[active]
+        # the normal matrix of this iteration: the last step changes it by ~1e-7 relative
+        done = (np.abs(step[:, :3]).max(axis=1) < STEP_TOLERANCE_MM) & (np.abs(step[:, 3:]).max(axis=1) < STEP_TOLERANCE_RAD)
+        normal_out[active[done]] = normal[done]
+        active = active[~done]
+        if not active.size:
+            return rotation, translation, normal_out, iteration
+    normal_out[active] = normal_and_gradient(moments.take(active), rotation[active], translation[active])[0]
+    return rotation, translation, normal_out, -MAX_ITERATIONS
 
 
 def spread_ratios(body_points, weights):
@@ -279,12 +292,32 @@ def _fit_chunk(body_points, measured, covariance, mask):
     return rotation, local + origin, normal, rms, chi2, spread_ratios(body_points, scalar), iterations
 
 
-def _gather(array, batch_shape, index, tail):
-    """Rows ``index`` (flat over batch_shape) of an array broadcast to batch_shape + tail."""
+def _flat_source(array, batch_shape, tail):
+    """An array broadcastable to batch_shape + tail as (rows, *tail) and the batch shape of its rows.
+
+    Broadcast (size-1) batch axes are not expanded, so shared body points or covariances are not
+    copied once per trial.
+    """
     if array is None:
         return None
-    view = np.broadcast_to(array, batch_shape + tail)
-    return view[np.unravel_index(index, batch_shape)] if batch_shape else view[None]
+    a = np.asarray(array)
+    a = a.reshape((1,) * (len(batch_shape) + len(tail) - a.ndim) + a.shape)
+    own = a.shape[:len(batch_shape)]
+    return np.ascontiguousarray(a).reshape((-1,) + a.shape[len(batch_shape):]), own
+
+
+def _gather(source, batch_shape, index, tail):
+    """Rows ``index`` (flat over batch_shape) of a source from :func:`_flat_source`, (n, *tail)."""
+    if source is None:
+        return None
+    flat, own = source
+    if own == tuple(batch_shape):
+        rows = index
+    else:
+        parts = np.unravel_index(index, batch_shape) if batch_shape else ()
+        rows = np.ravel_multi_index(tuple(np.where(o == 1, 0, u) for o, u in zip(own, parts)), own) if own else \
+            np.zeros(len(index), dtype=int)
+    return np.broadcast_to(flat[rows], (len(index),) + tuple(tail))
 
 
 def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndarray | None = None,
@@ -328,10 +361,12 @@ def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndar
     out = [np.empty((total, 3, 3)), np.empty((total, 3)), np.empty((total, 6, 6)),
            np.empty(total), np.empty(total), np.empty(total)]
     iterations = np.zeros(total, dtype=int)
+    sources = [_flat_source(a, batch, tail) for a, tail in
+               ((body, (n_pts, 3)), (measured, (n_pts, 3)), (cov, (n_pts, 3, 3)), (mask, (n_pts,)))]
     for start in range(0, total, CHUNK_FITS):
         index = np.arange(start, min(start + CHUNK_FITS, total))
-        part = _fit_chunk(_gather(body, batch, index, (n_pts, 3)), _gather(measured, batch, index, (n_pts, 3)),
-                          _gather(cov, batch, index, (n_pts, 3, 3)), _gather(mask, batch, index, (n_pts,)))
+        part = _fit_chunk(*(_gather(src, batch, index, tail) for src, tail in
+                            zip(sources, ((n_pts, 3), (n_pts, 3), (n_pts, 3, 3), (n_pts,)))))
         for target, value in zip(out, part[:6]):
             target[index] = value
         iterations[index] = part[6]
