@@ -78,26 +78,24 @@ def _trailing_number(label: str) -> int | None:
     return int(match.group(1)) if match else None
 
 
-def posture_steps(readings: LandmarkReadings, upright: str | None, final: str | None,
-                  steps: int | None) -> PostureSteps:
-    """Map posture labels to steps (see the --upright/--final/--steps help); InputError on conflicts."""
-    path = readings.frame.attrs.get("path")
+def _chosen_pair(readings: LandmarkReadings, upright, final, steps) -> PostureSteps:
+    """--upright/--final given: only those postures, at steps 0 and n."""
+    chosen = []
+    for option, label in (("--upright", upright), ("--final", final)):
+        if label is None:
+            continue
+        if label not in readings.postures:
+            raise InputError(readings.frame.attrs.get("path"), f"posture {label!r} of {option} not in the file",
+                             column="posture", expected="one of " + ", ".join(readings.postures), found=label)
+        chosen.append(readings.postures.index(label))
+    final_step = steps or 1
+    numbers = ([0] if upright is not None else []) + ([final_step] if final is not None else [])
+    return PostureSteps(tuple(chosen), tuple(numbers), final_step)
+
+
+def _final_step(readings: LandmarkReadings, numbers: list, steps) -> int:
+    """The final step n from the numbered labels and --steps; sets the unnumbered label's step."""
     labels = readings.postures
-    if steps is not None and steps < 1:
-        raise InputError(None, "bad option", key="--steps", expected="a whole number >= 1", found=steps)
-    if upright is not None or final is not None:
-        chosen = []
-        for option, label in (("--upright", upright), ("--final", final)):
-            if label is None:
-                continue
-            if label not in labels:
-                raise InputError(path, f"posture {label!r} of {option} not in the file", column="posture",
-                                 expected="one of " + ", ".join(labels), found=label)
-            chosen.append(labels.index(label))
-        final_step = steps or 1
-        numbers = ([0] if upright is not None else []) + ([final_step] if final is not None else [])
-        return PostureSteps(tuple(chosen), tuple(numbers), final_step)
-    numbers = [_trailing_number(label) for label in labels]
     unnumbered = [k for k, n in enumerate(numbers) if n is None]
     if len(unnumbered) > 1:
         raise readings_error(readings, unnumbered[1], None, "posture", "more than one posture without a step number",
@@ -111,20 +109,30 @@ def posture_steps(readings: LandmarkReadings, upright: str | None, final: str | 
                                  expected=f"--steps greater than the numbered steps (largest {largest})",
                                  found=labels[unnumbered[0]])
         numbers[unnumbered[0]] = final_step
-    else:
-        final_step = largest if steps is None else steps
-        if steps is not None and steps != largest:
-            raise InputError(path, "--steps disagrees with the posture labels", key="--steps",
-                             expected=f"{largest} (the largest step number in column 'posture') or no --steps",
-                             found=steps)
+        return final_step
+    if steps is not None and steps != largest:
+        raise InputError(readings.frame.attrs.get("path"), "--steps disagrees with the posture labels", key="--steps",
+                         expected=f"{largest} (the largest step number in column 'posture') or no --steps", found=steps)
+    return largest
+
+
+def posture_steps(readings: LandmarkReadings, upright: str | None, final: str | None,
+                  steps: int | None) -> PostureSteps:
+    """Map posture labels to steps (see the --upright/--final/--steps help); InputError on conflicts."""
+    if steps is not None and steps < 1:
+        raise InputError(None, "bad option", key="--steps", expected="a whole number >= 1", found=steps)
+    if upright is not None or final is not None:
+        return _chosen_pair(readings, upright, final, steps)
+    numbers = [_trailing_number(label) for label in readings.postures]
+    final_step = _final_step(readings, numbers, steps)
     seen = {}
     for k, n in enumerate(numbers):
         if n in seen:
             raise readings_error(readings, k, None, "posture", "two postures for one step",
-                                 expected=f"one posture per step (step {n} is also {labels[seen[n]]!r})",
-                                 found=labels[k])
+                                 expected=f"one posture per step (step {n} is also {readings.postures[seen[n]]!r})",
+                                 found=readings.postures[k])
         seen[n] = k
-    return PostureSteps(tuple(range(len(labels))), tuple(numbers), max(final_step, 0))
+    return PostureSteps(tuple(range(len(numbers))), tuple(numbers), final_step)
 
 
 POSE_COLUMNS = (Column("step", "int", minimum=0), Column("body", "str"), Column("X_mm"), Column("Y_mm"),
