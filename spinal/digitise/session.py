@@ -172,6 +172,7 @@ class Session:
                               for lm, films in self.stored.picks.items()},
                     "results": self.results(list(self.stored.picks)), "notes": self.notes,
                     "save": self.last_save, "sigma_mm": self.setup.sigma_mm,
+                    "last_landmark": self.history[-1][0] if self.history else None,
                     "mm_per_pixel": self.scan.mm_per_pixel}
 
     # ---- edits -------------------------------------------------------------------------------

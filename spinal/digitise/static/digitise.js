@@ -285,8 +285,11 @@ const digitiser = (() => {
       f.image.onerror = () => { showError(`film ${f.film} could not be shown`); resolve(); };
       f.image.src = `/film/${f.film}.png`;
     })));
-    const firstOpen = session.landmarks.find((l) => Object.keys(state.picks[l.id] || {}).length < 2);
-    await select((firstOpen || session.landmarks[0]).id);
+    // resume where the last session stopped: its last landmark if still open, else the first open one
+    const open = (id) => Object.keys(state.picks[id] || {}).length < 2;
+    const firstOpen = session.landmarks.find((l) => open(l.id));
+    const last = session.last_landmark && open(session.last_landmark) ? session.last_landmark : null;
+    await select(last || (firstOpen || session.landmarks[0]).id);
     document.body.dataset.ready = "1";
   }
 
