@@ -23,7 +23,7 @@ import pandas as pd
 
 from geometry.consistency import Consistency, group_members, rigid_consistency
 from geometry.increments import interpolate_column, interpolate_covariance
-from geometry.pose import FitStatus, PoseFit, fit_poses, transform_covariance
+from geometry.pose import COLLINEAR_RATIO, FitStatus, PoseFit, fit_poses, transform_covariance
 from geometry.rotations import matrix_to_quaternion, matrix_to_thesis_angles, quaternion_to_matrix, skew
 
 MODES = ("landmarks", "primary", "mixed")
@@ -123,7 +123,8 @@ def _grouped(model: BodyModel, values: np.ndarray, fill, tail_ndim: int) -> np.n
     return np.where((model.members < 0).reshape(model.members.shape + (1,) * tail_ndim), fill, out)
 
 
-def fit_postures(model: BodyModel, measured: np.ndarray, covariance: np.ndarray) -> PoseFit:
+def fit_postures(model: BodyModel, measured: np.ndarray, covariance: np.ndarray,
+                 collinear_ratio: float = COLLINEAR_RATIO) -> PoseFit:
     """Pose of every body in every measured posture, in the measurement frame.
 
     Parameters
@@ -136,7 +137,7 @@ def fit_postures(model: BodyModel, measured: np.ndarray, covariance: np.ndarray)
     """
     cov = np.where(np.isfinite(measured)[..., None], covariance, np.eye(3)[None, None])
     return fit_poses(_grouped(model, model.body_frame, 0.0, 1), _grouped(model, measured, np.nan, 1),
-                     _grouped(model, cov, np.eye(3), 2))
+                     _grouped(model, cov, np.eye(3), 2), collinear_ratio=collinear_ratio)
 
 
 def register_postures(model: BodyModel, measured: np.ndarray, covariance: np.ndarray) -> PoseFit:
@@ -240,7 +241,7 @@ def _stack_fits(parts: list[PoseFit]) -> PoseFit:
 
 def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray | None = None,
                     covariance: np.ndarray | None = None, measured_steps=(), prescribed=None,
-                    mode: str = "landmarks") -> NodeSets:
+                    mode: str = "landmarks", collinear_ratio: float = COLLINEAR_RATIO) -> NodeSets:
     """Primary and secondary node sets for steps 0..final_step.
 
     Parameters
@@ -252,6 +253,7 @@ def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray |
     measured_steps : (K,) int, the step of each measured posture
     prescribed : dict step -> (rotation (B, 3, 3), translation (B, 3) mm), NaN for bodies not given
     mode : 'landmarks', 'primary' or 'mixed'
+    collinear_ratio : spread ratio of a body's landmarks below which its fit is flagged COLLINEAR
 
     Returns
     -------
@@ -274,7 +276,7 @@ def build_node_sets(model: BodyModel, final_step: int, *, measured: np.ndarray |
                 raise NodeInputError(f"posture {k}: fewer than 3 landmarks read on the ground bodies "
                                      f"(sacrum, pelvis); cannot register it to the upright frame",
                                      kind="no_ground", posture=k, step=measured_steps[k])
-        raw = fit_postures(model, measured, covariance)
+        raw = fit_postures(model, measured, covariance, collinear_ratio)
         moved = [_registered(model, raw, registration, k) for k in range(len(measured_steps))]
         fits = _stack_fits([m[0] for m in moved])
         registration_share = np.stack([m[1] for m in moved])

@@ -206,3 +206,21 @@ def test_relative_pose_covariance_from_fits_is_calibrated(model):
         d2.append(mahalanobis_squared(pose.pose_errors(true[0], true[1], r, t), c))
     d2 = np.concatenate(d2)
     assert abs(d2.mean() - 6.0) < 0.4, d2.mean()
+
+
+def test_nearly_collinear_landmarks_are_warned(model):
+    """Only three landmarks nearly on one line left on T4: the fit is kept, the status and the CLI warn."""
+    from spinal.commands.nodes import collinear_warnings
+    rng = np.random.default_rng(11)
+    measured = readings(model, model.rotation0, model.translation0, rng)[None]
+    t4 = model.bodies.index("T4")
+    marks = np.flatnonzero(model.landmark_body == t4)
+    names = [model.landmarks[i].split(".")[1] for i in marks]
+    keep = [marks[names.index(n)] for n in ("TP_tip_L", "TP_tip_R", "TP_base_L")]  # within 2 mm of one line
+    measured[0, np.setdiff1d(marks, keep)] = np.nan
+    cov = np.broadcast_to(np.eye(3) * NOISE_MM ** 2, measured.shape + (3,))
+    result = nodes.build_node_sets(model, 0, measured=measured, covariance=cov, measured_steps=[0],
+                                   collinear_ratio=0.2)
+    assert result.fits.status[0, t4] == pose.FitStatus.COLLINEAR and result.source[0, t4] == "fit"
+    warning = collinear_warnings(result, ["upright"])
+    assert len(warning) == 1 and "T4 nearly collinear" in warning[0]
