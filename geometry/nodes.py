@@ -305,9 +305,10 @@ def _check_known(model, known, final_step, fits, measured_steps):
             if k is not None:
                 used = [int(i) for i in np.flatnonzero(model.landmark_body == missing[0])]
             n = 0 if k is None or fits is None else int(fits.n_points[k, missing[0]])
-            raise NodeInputError(f"step {step}: body {body} has {n} usable landmarks (at least 3 needed) "
-                                 f"and no prescribed primary node", kind="too_few", posture=k, step=step,
-                                 body=body, landmarks=used)
+            why = (f"has {n} usable landmarks (at least 3 needed)" if n < 3 else
+                   f"has {n} landmarks but its fit did not converge")
+            raise NodeInputError(f"step {step}: body {body} {why} and no prescribed primary node",
+                                 kind="too_few", posture=k, step=step, body=body, landmarks=used)
 
 
 def _fill_steps(model, known, final_step):
