@@ -1,7 +1,8 @@
 """Geometry stage benchmark: weighted rigid fits of 17 vertebrae x 5 postures x 1,000 trials.
 
 Batched ``geometry.pose.fit_poses`` (one call for all 85,000 fits, with 6x6 covariances) against a
-per-vertebra loop (one call per fit, timed on a subset and scaled per fit), both in this run.
+naive loop (one call per vertebra and posture and trial, timed on a subset and scaled per fit) and
+a loop over the 17 vertebrae (each call batched over postures x trials), all in this run.
 Landmark covariances are stereo-like (depth ~10x weaker, tilted): the anisotropic case needs
 Newton iterations; the isotropic case is the closed-form Kabsch/Umeyama fit alone.
 """
@@ -64,12 +65,14 @@ def main():
         picks = rng.choice(n_fits, LOOP_SAMPLE, replace=False)
         loop, _ = timed(lambda: [fit_poses(flat_b[i], flat_m[i][None], flat_c[i][None]) for i in picks])
         loop_total = loop / LOOP_SAMPLE * n_fits
+        per_vertebra, _ = timed(lambda: [fit_poses(body[v], measured[:, :, v], cov[:, v]) for v in range(VERTEBRAE)])
         print(f"{label}: {n_fits} fits ({VERTEBRAE} vertebrae x {POSTURES} postures x {TRIALS} trials), "
               f"Newton iterations {fit.iterations}")
-        print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit); per-vertebra loop: "
+        print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit); per-fit loop (one call per vertebra, posture, trial): "
               f"{loop / LOOP_SAMPLE * 1e6:.0f} us per fit (timed on {LOOP_SAMPLE}), {loop_total:.1f} s for all")
+        print(f"  loop over the {VERTEBRAE} vertebrae (each call batched over postures x trials): {per_vertebra:.3f} s")
         print(f"  (best of 3 batched runs; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
-        print(f"  ratio loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
+        print(f"  ratio per-fit loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
               f"{'met' if batched < 1.0 else 'not met'}")
 
 
