@@ -68,8 +68,9 @@ def main():
         per_vertebra, _ = timed(lambda: [fit_poses(body[v], measured[:, :, v], cov[:, v]) for v in range(VERTEBRAE)])
         print(f"{label}: {n_fits} fits ({VERTEBRAE} vertebrae x {POSTURES} postures x {TRIALS} trials), "
               f"Newton iterations {fit.iterations}")
-        print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit); per-fit loop (one call per vertebra, posture, trial): "
-              f"{loop / LOOP_SAMPLE * 1e6:.0f} us per fit (timed on {LOOP_SAMPLE}), {loop_total:.1f} s for all")
+        print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit)")
+        print(f"  per-fit loop (one call per vertebra, posture, trial): {loop / LOOP_SAMPLE * 1e6:.0f} us per fit "
+              f"(timed on {LOOP_SAMPLE}), {loop_total:.1f} s for all")
         print(f"  loop over the {VERTEBRAE} vertebrae (each call batched over postures x trials): {per_vertebra:.3f} s")
         print(f"  (best of 3 batched runs; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
         print(f"  ratio per-fit loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
