@@ -13,12 +13,13 @@ Schemas (docs/geometry.md):
 
 from __future__ import annotations
 
+import os
+import tempfile
 from pathlib import Path
 
 import pandas as pd
 
 from geometry.nodes import CONSISTENCY_COLUMNS, COVARIANCE_COLUMNS, PRIMARY_COLUMNS, SECONDARY_COLUMNS
-from spinal.output import write_text_atomic
 from spinal.tables import Column, read_table
 
 PRIMARY_FILE, SECONDARY_FILE, CONSISTENCY_FILE = "primary.csv", "secondary.csv", "consistency.csv"
@@ -44,20 +45,32 @@ def write_node_tables(folder: str | Path, primary: pd.DataFrame, secondary: pd.D
                       consistency: pd.DataFrame) -> list[Path]:
     """Write primary.csv, secondary.csv and consistency.csv into ``folder``.
 
-    All three texts are made first; each file is then written to a temporary name in the same
-    folder and renamed over the old one, so a failure never leaves a half-written table.
+    All three are written to temporary files in the folder first; only when all three are
+    complete are they renamed over the old ones, so a failure leaves the earlier set untouched.
     """
     folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise OSError(f"{folder}: expected a folder for the node tables, found a file")
     texts = {PRIMARY_FILE: table_text(primary, PRIMARY_COLUMNS),
              SECONDARY_FILE: table_text(secondary, SECONDARY_COLUMNS),
              CONSISTENCY_FILE: table_text(consistency, CONSISTENCY_COLUMNS)}
-    if folder.exists() and not folder.is_dir():
-        raise OSError(f"{folder}: expected a folder for the node tables, found a file")
-    paths = []
-    for name, text in texts.items():
-        write_text_atomic(folder / name, text)
-        paths.append(folder / name)
-    return paths
+    folder.mkdir(parents=True, exist_ok=True)
+    staged = {}
+    try:
+        for name, text in texts.items():
+            fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=folder)
+            staged[name] = Path(tmp)
+            with os.fdopen(fd, "w", encoding="utf-8", newline="") as handle:
+                handle.write(text)
+                handle.flush()
+                os.fsync(handle.fileno())
+    except BaseException:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
+        raise
+    for name, tmp in staged.items():
+        os.replace(tmp, folder / name)
+    return [folder / name for name in texts]
 
 
 def read_primary(path: str | Path) -> pd.DataFrame:
