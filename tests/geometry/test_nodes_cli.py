@@ -217,3 +217,26 @@ def test_record_holds_the_stage_entities(tmp_path, capsys):
     assert contents.steps["/world/vertebrae/T5"] == [0, 1] and contents.steps["/world/landmarks"] == [0, 1]
     assert "/world/landmarks/uncertainty" in contents.steps and contents.numbers["geometry.steps"] == 1
     assert not list(tmp_path.glob(".*partial*"))
+
+
+def test_failed_write_leaves_the_earlier_tables(tmp_path, capsys, monkeypatch):
+    import tempfile
+
+    from spinal import nodes_io
+    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
+    assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
+    before = {p.name: p.read_text() for p in (tmp_path / "nodes").iterdir()}
+    calls = []
+    real = tempfile.mkstemp
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError("disk full")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(nodes_io.tempfile, "mkstemp", failing)
+    status, _, err = run_nodes(capsys, write(good_frame(seed=5), tmp_path / "LANDMARKS.csv"), tmp_path / "nodes",
+                               "--steps", "1")
+    assert status == 2 and "disk full" in err
+    assert {p.name: p.read_text() for p in (tmp_path / "nodes").iterdir()} == before
