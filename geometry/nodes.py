@@ -204,6 +204,8 @@ def _pose_sources(model, mode, fits, measured_steps, prescribed, registration_sh
         rotation, translation, cov, source = known.get(step, (np.full((b, 3, 3), np.nan), np.full((b, 3), np.nan),
                                                               np.zeros((b, 6, 6)), np.full(b, "", dtype=object)))
         take = usable[k]
+        if mode == "mixed":  # a prescribed pose beats a fit whose rotation is poorly determined
+            take = take & ~((fits.status[k] == FitStatus.COLLINEAR) & (source == "prescribed"))
         rotation[take], translation[take] = fits.rotation[k][take], fits.translation[k][take]
         cov[take] = fits.covariance[k][take] + registration_share[k][take]
         known[step] = (rotation, translation, cov, np.where(take, "fit", source).astype(object))
