@@ -240,3 +240,19 @@ def test_failed_write_leaves_the_earlier_tables(tmp_path, capsys, monkeypatch):
                                "--steps", "1")
     assert status == 2 and "disk full" in err
     assert {p.name: p.read_text() for p in (tmp_path / "nodes").iterdir()} == before
+
+
+@pytest.mark.parametrize("defect, column", [
+    (lambda f: f.drop(columns=["cov_rz_rz_rad2"]), "cov_rz_rz_rad2"),
+    (lambda f: f.assign(X_mm=f.X_mm.astype(object).where(f.index != 2, "nan")), "X_mm"),
+    (lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "step,body"),
+    (lambda f: f.assign(step=f.step.where(f.index != 4, -1)), "step"),
+], ids=["missing_covariance", "nan", "duplicate", "negative_step"])
+def test_malformed_primary_tables(defect, column, tmp_path, capsys):
+    from spinal.errors import InputError
+    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
+    assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
+    primary = pd.read_csv(tmp_path / "nodes" / "primary.csv")
+    bad = write(defect(primary), tmp_path / "bad_primary.csv")
+    with pytest.raises(InputError, match=f"bad_primary.csv: .*column '{column}'"):
+        read_primary(bad)
