@@ -6,13 +6,15 @@ film they are small bright blobs (metal stops the beam) on a film background:
 
 1. candidates: a white top-hat (``cv2.morphologyEx``) removes the smooth film
    background, a Gaussian matched to the blob size lifts the signal over the
-   grain, and pixels above ``k_sigma`` robust noise SDs (median absolute
-   deviation) form connected components (``cv2.connectedComponentsWithStats``);
-   components too small, too large or not compact (landmark crosses, film
-   edges) are dropped;
+   grain, and local maxima (``cv2.dilate``) above ``k_sigma`` robust noise SDs
+   (median absolute deviation) are candidates; maxima rather than connected
+   components, because beads of different wires can overlap in projection
+   (4.5 px apart on the sample's film 2);
 2. sub-pixel centre: a least-squares fit of a pixel-integrated isotropic
-   Gaussian on a planar background to the raw image around each candidate
-   (``scipy.optimize.least_squares``); its size tells a fiducial from a bead;
+   Gaussian on a planar background to the raw image around each candidate,
+   jointly with any neighbouring candidate in the patch
+   (``scipy.optimize.least_squares``); its size tells a fiducial from a bead,
+   and a poor fit (residual SD over amplitude) rejects landmark crosses;
 3. matching to the nominal layout: fiducials by a similarity transform of the
    nominal marks fitted to the detections, beads by the phantom's 3-D pose
    fitted to the detections through the exact inverse of eq. 5-4..5-6

@@ -11,17 +11,18 @@ from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.support.ui import WebDriverWait
 
-from conftest import FILM1, FILM2, POSTURE, SAMPLE, SCAN_SETUP, truth_xy
+from digitise_helpers import FILM1, FILM2, POSTURE, SAMPLE, SCAN_SETUP, truth_xy
 from spinal.cli import main as spinal
 
 LANDMARKS = ("T1.SP_tip", "T8.endplate_sup", "L3.TP_tip_L", "L5.SP_tip")
+POLL_S = 0.02  # explicit waits poll this often (WebDriverWait's default, 0.5 s, would dominate the run time)
 ZOOM = 32.0  # canvas px per image px while picking: a click lands within 1/32 px of the target (chromedriver
 # rounds the in-view centre of the canvas, so a click can land 1 canvas px off)
 
 
 def wait_ready(driver, url):
     driver.get(url)
-    WebDriverWait(driver, 20).until(lambda d: d.execute_script("return document.body.dataset.ready") == "1")
+    WebDriverWait(driver, 20, poll_frequency=POLL_S).until(lambda d: d.execute_script("return document.body.dataset.ready") == "1")
 
 
 def request_count(driver) -> int:
@@ -32,10 +33,10 @@ def select(driver, landmark):
     field = driver.find_element(By.ID, "filter")
     field.clear()
     field.send_keys(landmark)
-    item = WebDriverWait(driver, 5).until(
+    item = WebDriverWait(driver, 5, poll_frequency=POLL_S).until(
         lambda d: d.find_element(By.CSS_SELECTOR, f'#landmark-list li[data-id="{landmark}"]'))
     item.click()
-    WebDriverWait(driver, 5).until(lambda d: d.find_element(By.ID, "current").text == landmark)
+    WebDriverWait(driver, 5, poll_frequency=POLL_S).until(lambda d: d.find_element(By.ID, "current").text == landmark)
 
 
 def click_image(driver, film: int, column: float, row: float) -> None:
@@ -48,7 +49,7 @@ def click_image(driver, film: int, column: float, row: float) -> None:
     before = request_count(driver)
     ActionChains(driver).move_to_element_with_offset(canvas, round(x - canvas.size["width"] / 2),
                                                      round(y - canvas.size["height"] / 2)).click().perform()
-    WebDriverWait(driver, 10).until(lambda d: request_count(d) > before)
+    WebDriverWait(driver, 10, poll_frequency=POLL_S).until(lambda d: request_count(d) > before)
 
 
 def page_picks(driver, landmark):
@@ -132,7 +133,7 @@ def test_undo_kill_resume_and_conflict(browser, digitiser_factory, tmp_path, tru
     assert "warning" in parallax.get_attribute("class") and "beyond the tolerance" in parallax.text
     before = request_count(browser)
     browser.find_element(By.TAG_NAME, "body").send_keys(Keys.CONTROL, "z")
-    WebDriverWait(browser, 10).until(lambda d: request_count(d) > before)
+    WebDriverWait(browser, 10, poll_frequency=POLL_S).until(lambda d: request_count(d) > before)
     assert set(page_picks(browser, LANDMARKS[0])) == {"1"}
     assert f"# pending,{POSTURE},{LANDMARKS[0]},1," in readings.read_text()
     click_image(browser, 2, *target2[0])
