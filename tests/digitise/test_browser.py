@@ -114,6 +114,7 @@ def test_pick_epipolar_save_reconstruct(browser, digitiser_factory, tmp_path, tr
     truth = truth_world.loc[list(LANDMARKS), ["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
     errors = out[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float) - truth
     sd = np.sqrt(out[["cov_XX_mm2", "cov_YY_mm2", "cov_ZZ_mm2"]].to_numpy(float))
+    print("reconstructed - true (mm):", np.round(errors, 3).tolist(), "in SDs:", np.round(errors / sd, 2).tolist())
     assert np.all(np.abs(errors) <= 3 * sd), f"errors {errors} mm against 3 SD {3 * sd} mm"
     live = np.array([[page_results[n][f"{a}_mm"] for a in "XYZ"] for n in LANDMARKS])
     # the page's live result is spinal reconstruct's, up to the files' 0.1 um rounding (x 17 in depth)
