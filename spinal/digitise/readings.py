@@ -91,7 +91,7 @@ def _pending_picks(path: Path, posture: str, landmark_ids: set[str], subject: st
     return out
 
 
-def load_readings(path: str | Path, posture: str, landmark_ids, subject: str = "the subject") -> StoredReadings:
+def load_readings(path: str | Path, posture: str, landmark_ids, subject: str = "(unnamed)") -> StoredReadings:
     """Read an existing readings file to resume from (an empty record when there is none).
 
     InputError for a malformed file, a comparator-mode file, or landmarks the subject does not have.
