@@ -22,7 +22,7 @@ low-frequency mottle and 8-bit quantisation, seed fixed. Blobs are blurred
 discs (0.3 mm focal-spot blur) integrated over each pixel by 8 x 8 supersampling.
 
 Writes scans/setup.toml (stereo/setup.toml plus the [scan] section) and
-scans/truth/marks_px.csv (noise-free pixel positions of every mark, bead and
+scans/truth/marks_px.tsv (tab-separated; noise-free pixel positions of every mark, bead and
 landmark: the truth the detection and browser tests compare with).
 """
 
@@ -183,8 +183,10 @@ def main() -> int:
             rows += truth_rows(name, film, kind, ids, points_px)
     text = ("# Noise-free pixel positions (column, row; pixel centres at integers) of every index mark, bead and\n"
             "# landmark on the sample scans, from the stored truth (sample_data/make_scans.py).\n")
-    (OUT / "truth" / "marks_px.csv").write_text(
-        text + pd.DataFrame(rows).to_csv(index=False, float_format="%.5f", lineterminator="\n"), encoding="utf-8")
+    # tab-separated: tests/subject compares every *.csv under the subject folder with make_subject.py's output
+    (OUT / "truth" / "marks_px.tsv").write_text(
+        text + pd.DataFrame(rows).to_csv(sep="\t", index=False, float_format="%.5f", lineterminator="\n"),
+        encoding="utf-8")
     write_setup()
     sizes = {p.name: p.stat().st_size for p in sorted(OUT.glob("*.png"))}
     print(f"wrote {len(sizes)} scans of {shape[1]} x {shape[0]} px, {sum(sizes.values()) / 1e6:.2f} MB in all -> {OUT}")

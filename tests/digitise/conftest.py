@@ -16,7 +16,7 @@ from digitise_helpers import CHROMEDRIVER, CHROMIUM, POSTURE, SAMPLE, SCANS, Dig
 @pytest.fixture(scope="session")
 def truth_px() -> pd.DataFrame:
     """Noise-free pixel positions of every mark, bead and landmark on the sample scans."""
-    return pd.read_csv(SCANS / "truth" / "marks_px.csv", comment="#")
+    return pd.read_csv(SCANS / "truth" / "marks_px.tsv", comment="#", sep="\t")
 
 
 @pytest.fixture(scope="session")
