@@ -30,6 +30,7 @@ class StereoConfig:
     """[stereo]"""
     setup: Path                                 # stereo set-up TOML (stereo.setup)
     readings: Path                              # film readings CSV of every posture
+    fiducials: Path | None = None               # index-mark readings per posture and film, or none
     y_parallax: str = "warn"                    # warn | fail on readings beyond the y-parallax tolerance
 
 
@@ -71,7 +72,8 @@ class RunConfig:
 
 SECTIONS = {"subject": SubjectConfig, "stereo": StereoConfig, "geometry": GeometryConfig,
             "loads": LoadsConfig, "lp": LPConfig}
-PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), ("loads", "appliances")}
+PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), ("stereo", "fiducials"),
+             ("loads", "appliances")}
 POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight")}
 NON_NEGATIVE = {("loads", "dead_load_N"), ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}

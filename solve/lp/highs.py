@@ -32,6 +32,33 @@ _STATUS = {
 }
 
 
+_BANNER_SHOWN = False
+
+
+def new_highs() -> highspy.Highs:
+    """A silent Highs object. HiGHS prints its banner on stdout when the first one is made, before
+    ``silent()`` can act, which would pollute command output; that one construction runs with the
+    stdout file descriptor sent to /dev/null."""
+    global _BANNER_SHOWN
+    if _BANNER_SHOWN:
+        h = highspy.Highs()
+    else:
+        import os
+        import sys
+        sys.stdout.flush()
+        saved, null = os.dup(1), os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, 1)
+            h = highspy.Highs()
+        finally:
+            os.dup2(saved, 1)
+            os.close(saved)
+            os.close(null)
+        _BANNER_SHOWN = True
+    h.silent()
+    return h
+
+
 @dataclass(frozen=True)
 class LinearProgram:
     """minimise (or maximise) ``cost @ x + 0.5 x' H x`` s.t. ``row_lower <= A x <= row_upper``, col bounds.
@@ -156,8 +183,7 @@ class HighsSolver:
     """
 
     def __init__(self, warm_start: bool = True, time_limit_s: float = 60.0):
-        self._highs = highspy.Highs()
-        self._highs.silent()
+        self._highs = new_highs()
         self._highs.setOptionValue("time_limit", float(time_limit_s))
         self._warm_start = warm_start
         self._basis = None
@@ -218,8 +244,7 @@ class HighsSolver:
         path = Path(path)
         if path.suffix.lower() != ".mps":
             raise ValueError(f"MPS file name: expected a name ending .mps, found {path.name!r}")
-        h = highspy.Highs()
-        h.silent()
+        h = new_highs()
         _pass(h, lp)
         _pass_names(h, lp)
         tmp = path.with_name(path.name + ".tmp.mps")
@@ -236,8 +261,7 @@ class HighsSolver:
         rows, cols : int ndarrays of the row and column indices in the IIS (empty if feasible)
         """
         for strategy in (2, 4):  # HiGHS iis_strategy values that succeed on these models
-            h = highspy.Highs()
-            h.silent()
+            h = new_highs()
             _pass(h, lp)
             h.setOptionValue("iis_strategy", strategy)
             h.run()
@@ -284,8 +308,7 @@ def solve_mps(path: str | Path) -> Solution:
     path = Path(path)
     if not path.is_file():
         raise OSError(f"{path}: file not found")
-    h = highspy.Highs()
-    h.silent()
+    h = new_highs()
     if h.readModel(str(path)) == highspy.HighsStatus.kError:
         raise ValueError(f"{path}: HiGHS could not read the MPS file")
     h.run()

@@ -1,0 +1,46 @@
+"""``spinal run CONFIG.toml --out DIR``: the complete model on one subject's film readings."""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+
+from spinal.config import load_config
+
+
+def register(subparsers) -> None:
+    parser = subparsers.add_parser(
+        "run", help="the complete model: readings -> landmarks -> node sets -> LPs and structural analysis",
+        description="Run the complete model (thesis Fig. 77) from the film readings named in CONFIG.toml: "
+                    "reconstruction (mm), node sets, upright LP, structural analysis, deformed-posture LP with "
+                    "known reactions and slack (N, N mm). Writes the stage tables (CSV), summary.json, both LPs "
+                    "as MPS, figures (PNG), run.log and recording.rrd into DIR, atomically: a failed run leaves "
+                    "an earlier DIR as it was.")
+    parser.add_argument("config", metavar="CONFIG.toml",
+                        help="run configuration (units in every key; see sample_data/boy11/run.toml)")
+    parser.add_argument("--out", required=True, metavar="DIR",
+                        help="output folder, replaced only when the whole run succeeds; required")
+    parser.add_argument("--no-record", action="store_true",
+                        help="skip recording.rrd (default: write it)")
+    parser.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from spinal.run import LOG, run_complete_model
+
+    config = load_config(args.config)
+    console = logging.StreamHandler(sys.stdout)
+    console.setFormatter(logging.Formatter("%(message)s"))
+    LOG.addHandler(console)
+    LOG.setLevel(logging.INFO)
+    LOG.propagate = False
+    try:
+        numbers = run_complete_model(config, Path(args.out), record=not args.no_record)
+    finally:
+        LOG.removeHandler(console)
+    out = Path(args.out)
+    print(f"done in {numbers['elapsed_s']:.1f} s: tables, figures and summary.json in {out}/")
+    if not args.no_record:
+        print(f"recording: {out / 'recording.rrd'}  (open it with: rerun {out / 'recording.rrd'})")
+    return 0

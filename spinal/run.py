@@ -1,0 +1,259 @@
+"""``spinal run``: the complete model (thesis Fig. 77) from film readings to the deformed-posture LP.
+
+film readings -> 3-D landmarks (stereo) -> node sets and increments (geometry) -> upright LP ->
+structural analysis -> deformed-posture LP with known reactions and slack (solve), every stage's
+tables, figures, the LPs as MPS, ``summary.json`` and ``recording.rrd`` written into one folder.
+
+Everything is written into a staging folder beside the target and moved into place only when the
+whole run succeeded (:func:`spinal.output.staged_folder`): a failed run leaves no partial files
+and never overwrites an earlier good result.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from geometry.rotations import matrix_to_quaternion
+from solve.chain import ChainResult, ChainSettings, CompleteModel
+from spinal import figures
+from spinal.config import RunConfig
+from spinal.output import staged_folder
+from spinal.subject import Subject, load_subject
+
+LOG = logging.getLogger("spinal.run")
+OUTPUT_FILES = ("landmarks.csv", "nodes/primary.csv", "nodes/secondary.csv", "nodes/consistency.csv",
+                "upright/muscle_forces.csv", "upright/reactions.csv", "upright/loads.csv", "upright/residuals.csv",
+                "structural/applied_forces.csv", "structural/applied_forces_total.csv",
+                "structural/element_forces.csv", "structural/joint_reactions.csv",
+                "structural/joint_reactions_total.csv", "deformed/muscle_forces.csv", "deformed/reactions.csv",
+                "deformed/loads.csv", "deformed/residuals.csv", "known_reactions.csv", "upright.mps", "deformed.mps",
+                "strand_forces.png", "reactions.png", "applied_forces.png", "slack.png", "summary.json",
+                "recording.rrd", "run.log")
+
+
+@dataclass(frozen=True)
+class StereoStage:
+    """What the stereo stage produced: readings, their corrected values, registrations, landmarks."""
+
+    readings: object
+    corrected: np.ndarray
+    registrations: dict | None
+    landmarks: pd.DataFrame
+    lines: list[str]
+
+
+def reconstruct_stage(config: RunConfig, setup) -> StereoStage:
+    """Readings -> corrected readings -> 3-D landmarks with covariance (``spinal reconstruct``)."""
+    from spinal.commands import reconstruct as rc
+    from spinal.readings import check_denominator, read_readings
+
+    readings = read_readings(config.stereo.readings)
+    fiducials = str(config.stereo.fiducials) if config.stereo.fiducials else None
+    registrations = rc.registrations_by_posture(readings, setup, str(config.stereo.setup), fiducials)
+    corrected = rc.corrected_values(readings, setup, registrations)
+    check_denominator(readings, setup.base_shift_mm, corrected)
+    sigma = readings.sigma(setup.sigma_mm)
+    parallax = rc.parallax_check(readings, corrected, sigma, setup)
+    points, covariance = rc.reconstruct_corrected(corrected, readings.mode, setup, sigma)
+    lines = [f"stereo: {len(points)} points from {readings.frame['posture'].nunique()} postures "
+             f"({readings.mode} readings, {setup.mode} model, distortion "
+             f"{'none' if setup.distortion is None else setup.distortion.model})"]
+    for posture, pair in (registrations or {}).items():
+        for film, reg in zip((1, 2), pair):
+            lines.append(f"  registration {posture} film {film}: rotation {reg.rotation_deg:+.3f} deg, "
+                         f"shift ({reg.matrix[0, 2]:+.3f}, {reg.matrix[1, 2]:+.3f}) mm, "
+                         f"fiducial RMS residual {reg.rms_mm:.3f} mm")
+    sd = np.sqrt(np.diagonal(covariance, axis1=1, axis2=2))
+    lines.append(f"  median SD X {np.median(sd[:, 0]):.3f}, Y {np.median(sd[:, 1]):.3f}, Z {np.median(sd[:, 2]):.3f} mm; "
+                 f"|y-parallax| median {np.median(np.abs(parallax)):.3f} mm")
+    return StereoStage(readings, corrected, registrations, rc.landmarks_frame(readings, points, covariance, parallax),
+                       lines)
+
+
+def chain_settings(config: RunConfig) -> ChainSettings:
+    """The LP and load settings of the config as the solver's settings."""
+    appliances = None
+    if config.loads.appliances is not None:
+        from spinal.lp_io import read_appliances
+        appliances = read_appliances(config.loads.appliances)
+    lp = config.lp
+    return ChainSettings(criterion=lp.criterion, reaction_weight=lp.reaction_weight,
+                         moment_weight_upright=lp.moment_weight_upright, moment_weight_flexed=lp.moment_weight_flexed,
+                         slack_weight=lp.slack_weight, dead_load_N=config.loads.dead_load_N, appliances=appliances)
+
+
+def lp_lines(name: str, result) -> list[str]:
+    """A short summary of one LP solve, with units."""
+    summary = result.summary()
+    line = (f"{name} LP: {summary['status']}, objective {summary['objective']:.6g}, total muscle force "
+            f"{summary['total_muscle_force_N']:.1f} N, max |Ax - b| {summary['max_residual']:.2e}")
+    lines = [line]
+    largest = summary.get("largest_slack")
+    if largest:
+        lines.append(f"  largest slack {largest['slack']:.4g} {largest['unit']} on {largest['row']} "
+                     f"({largest['percent_of_equilibrant']:.3g} % of the equilibrant)")
+    forces = result.tables["muscle_forces"]
+    active = forces[forces["force_N"] > 1e-6].groupby(["group", "side"])["force_N"].sum()
+    if len(active):
+        lines.append("  active: " + ", ".join(f"{g} {s} {f:.1f} N" for (g, s), f in active.items()))
+    return lines
+
+
+def structural_lines(result, model: CompleteModel) -> list[str]:
+    """A short summary of the structural analysis."""
+    total = result.applied_total
+    force = np.linalg.norm(total[:, :3], axis=1)
+    moment = np.linalg.norm(total[:, 3:], axis=1)
+    names = model.structure.body_names
+    i, j = int(np.argmax(force[:-1])), int(np.argmax(moment[:-1]))
+    lowest = result.joint_reaction_total[-1]
+    return [f"structural: {result.applied.shape[0]} increment(s); largest applied force {force[i]:.2f} N on {names[i]}, "
+            f"largest applied moment {moment[j]:.1f} N mm on {names[j]}",
+            f"  L5/S1 reaction change: F = ({lowest[0]:+.2f}, {lowest[1]:+.2f}, {lowest[2]:+.2f}) N, "
+            f"M = ({lowest[3]:+.1f}, {lowest[4]:+.1f}, {lowest[5]:+.1f}) N mm"]
+
+
+def known_table(model: CompleteModel, known: np.ndarray, centres: np.ndarray) -> pd.DataFrame:
+    """The reactions given to the deformed LP (NaN = left unknown), world frame, at the joint centres."""
+    layout = model.lp.layout
+    names = np.array(layout.body_names, dtype=object)
+    table = pd.DataFrame({"joint": list(layout.joint_names), "superior_body": names[layout.joint_superior],
+                          "inferior_body": names[layout.joint_inferior], "X_mm": centres[:, 0],
+                          "Y_mm": centres[:, 1], "Z_mm": centres[:, 2]})
+    for k, column in enumerate(("Fx_N", "Fy_N", "Fz_N", "Mx_Nmm", "My_Nmm", "Mz_Nmm")):
+        table[column] = known[:, k]
+    return table
+
+
+def summary_numbers(result: ChainResult, stereo: StereoStage, nodes_lines: list[str], elapsed: float) -> dict:
+    """summary.json: the key numbers of every stage (floats kept exact)."""
+    deformed = result.deformed.summary()
+    forces = result.deformed.tables["muscle_forces"].set_index("strand")["force_N"]
+    top = {k: float(v) for k, v in forces.sort_values(ascending=False).head(5).items() if v > 0}
+    return {"upright": result.upright.summary(), "deformed": deformed, "deformed_top_strands_N": top,
+            "largest_slack": result.largest_slack, "largest_load_N": result.largest_load_N,
+            "largest_slack_relative": result.largest_slack / max(result.largest_load_N, 1e-300),
+            "landmarks": int(len(stereo.landmarks)), "nodes": nodes_lines,
+            "applied_force_max_N": float(np.linalg.norm(result.structural.applied_total[:, :3], axis=1).max()),
+            "elapsed_s": elapsed}
+
+
+def write_tables(folder: Path, model: CompleteModel, subject: Subject, stereo: StereoStage, nodes_run,
+                 result: ChainResult) -> None:
+    """The stage tables (CSV) into the staging folder."""
+    from spinal.commands.structural import result_tables
+    from spinal.nodes_io import write_node_tables
+
+    stereo.landmarks.to_csv(folder / "landmarks.csv", index=False, float_format="%.9g")
+    write_node_tables(folder / "nodes", *nodes_run.tables())
+    for name, lp in (("upright", result.upright), ("deformed", result.deformed)):
+        (folder / name).mkdir()
+        for table in ("muscle_forces", "reactions", "loads", "residuals"):
+            lp.tables[table].to_csv(folder / name / f"{table}.csv", index=False, float_format="%.9g")
+    (folder / "structural").mkdir()
+    n_inc = result.structural.applied.shape[0]
+    for name, table in result_tables(model.structure, subject, result.structural, n_inc).items():
+        table.to_csv(folder / "structural" / name, index=False, float_format="%.9g")
+
+
+def write_mps(folder: Path, model: CompleteModel, positions: np.ndarray, rotations: np.ndarray,
+              result: ChainResult) -> None:
+    """Both LPs in MPS (the thesis's APEX input format)."""
+    s = model.settings
+    model.lp.write_mps(model.geometry(positions[0], rotations[0]), model.options(0.0), folder / "upright.mps",
+                       dead_load_N=s.dead_load_N, appliances=s.appliances)
+    model.lp.write_mps(model.geometry(positions[-1], rotations[-1]), model.options(0.0, slack=True),
+                       folder / "deformed.mps", dead_load_N=s.dead_load_N, appliances=s.appliances,
+                       known_reactions=result.known_reactions)
+
+
+def write_figures(folder: Path, result: ChainResult, structural_tables_dir: Path) -> None:
+    figures.strand_forces_figure(result.upright.tables["muscle_forces"], result.deformed.tables["muscle_forces"],
+                                 folder / "strand_forces.png")
+    figures.reactions_figure(result.upright.tables["reactions"], result.deformed.tables["reactions"],
+                             folder / "reactions.png")
+    figures.applied_forces_figure(pd.read_csv(structural_tables_dir / "applied_forces_total.csv"),
+                                  folder / "applied_forces.png")
+    residuals = result.deformed.tables["residuals"]
+    figures.slack_figure(residuals[residuals["kind"] == "equilibrium"], folder / "slack.png")
+
+
+def poses_from_nodes(nodes) -> tuple[np.ndarray, np.ndarray]:
+    """Positions (S, B, 3) and rotations (S, B, 3, 3) of the node sets, bodies.csv order."""
+    return np.asarray(nodes.translation, float), np.asarray(nodes.rotation, float)
+
+
+def run_complete_model(config: RunConfig, out: Path, *, record: bool = True) -> dict:
+    """The whole chain into ``out`` (replaced atomically); returns summary.json's content."""
+    from spinal.commands.nodes import compute_nodes
+    from stereo.setup import StereoSetup
+
+    start = time.perf_counter()
+    with staged_folder(out) as folder:
+        handler = logging.FileHandler(folder / "run.log", encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
+        LOG.addHandler(handler)
+        try:
+            numbers = _run_into(config, folder, record, start, compute_nodes, StereoSetup)
+        finally:
+            LOG.removeHandler(handler)
+            handler.close()
+    return numbers
+
+
+def _say(lines) -> None:
+    for line in lines:
+        LOG.info(line)
+
+
+def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, StereoSetup) -> dict:
+    subject = load_subject(config.subject.path)
+    _say([f"subject {subject.name}: {len(subject.muscles)} strands, {len(subject.discs)} levels"])
+    setup = replace(StereoSetup.from_toml(config.stereo.setup), y_parallax_action=config.stereo.y_parallax)
+    stereo = reconstruct_stage(config, setup)
+    _say(stereo.lines)
+    stereo.landmarks.to_csv(folder / "landmarks.csv", index=False, float_format="%.9g")
+    g = config.geometry
+    nodes_run = compute_nodes(folder / "landmarks.csv", subject, steps=g.steps, upright=g.upright_posture,
+                              final=g.final_posture)
+    nodes_lines = [f"geometry: {line}" for line in nodes_run.summary()]
+    _say(nodes_lines)
+    model = CompleteModel.from_subject(subject, chain_settings(config))
+    positions, rotations = poses_from_nodes(nodes_run.nodes)
+    result = model.run(positions, rotations)
+    _say(lp_lines("upright", result.upright) + structural_lines(result.structural, model)
+         + lp_lines("deformed (known reactions, slack)", result.deformed))
+    write_tables(folder, model, subject, stereo, nodes_run, result)
+    centres = result.deformed.tables["reactions"][["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+    known_table(model, result.known_reactions, centres).to_csv(folder / "known_reactions.csv", index=False,
+                                                                float_format="%.9g")
+    write_mps(folder, model, positions, rotations, result)
+    write_figures(folder, result, folder / "structural")
+    numbers = summary_numbers(result, stereo, nodes_run.summary(), time.perf_counter() - start)
+    if record:
+        from spinal.run_record import record_run
+        record_run(folder / "recording.rrd", subject, stereo, nodes_run, model, positions, rotations, result, numbers,
+                   summary_markdown(numbers))
+    (folder / "summary.json").write_text(json.dumps(numbers, indent=2) + "\n", encoding="utf-8")
+    return numbers
+
+
+def summary_markdown(numbers: dict) -> str:
+    """The text summary logged to the recording."""
+    up, de = numbers["upright"], numbers["deformed"]
+    largest = de.get("largest_slack") or {}
+    return "\n".join([
+        "# spinal run", "",
+        f"* upright LP: **{up['status']}**, objective {up['objective']:.6g}, muscle force {up['total_muscle_force_N']:.1f} N",
+        f"* deformed LP (known reactions): **{de['status']}**, objective {de['objective']:.6g}",
+        f"* largest slack: {numbers['largest_slack']:.4g} ({largest.get('row', '-')}, {largest.get('unit', '')}), "
+        f"{numbers['largest_slack_relative']:.3g} of the largest load {numbers['largest_load_N']:.1f} N",
+        f"* largest applied force (structural): {numbers['applied_force_max_N']:.2f} N", "",
+        *[f"    {line}" for line in numbers["nodes"]]])

@@ -1,0 +1,102 @@
+"""The recording of ``spinal run``: every stage logged with the entity tree of :mod:`spinal.record`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from geometry.rotations import matrix_to_quaternion
+from spinal.record import Recorder
+from stereo.pipeline import film_coordinates
+
+COV_INDEX = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+COV_COLUMNS = ("cov_XX_mm2", "cov_XY_mm2", "cov_XZ_mm2", "cov_YY_mm2", "cov_YZ_mm2", "cov_ZZ_mm2")
+
+
+def covariances(landmarks) -> np.ndarray:
+    """(N, 3, 3) mm^2 from the six covariance columns of a LANDMARKS table."""
+    cov = np.zeros((len(landmarks), 3, 3))
+    for name, (i, j) in zip(COV_COLUMNS, COV_INDEX):
+        cov[:, i, j] = cov[:, j, i] = landmarks[name].to_numpy(float)
+    return cov
+
+
+def log_films(rec: Recorder, stereo) -> None:
+    """Each posture's two films: raw readings, corrected readings (static entities)."""
+    frame = stereo.readings.frame
+    raw = film_coordinates(stereo.readings.values, stereo.readings.mode)
+    fixed = film_coordinates(stereo.corrected, stereo.readings.mode)
+    for posture in frame["posture"].unique():
+        rows = (frame["posture"] == posture).to_numpy()
+        labels = list(frame.loc[rows, "landmark"])
+        for film, cols in ((1, slice(0, 2)), (2, slice(2, 4))):
+            rec.film(str(posture), film, raw[rows, cols], labels, corrected_mm=fixed[rows, cols])
+
+
+def log_landmarks(rec: Recorder, stereo, nodes_run) -> None:
+    """Reconstructed landmarks with their ellipsoids at the step each measured posture stands for."""
+    table = stereo.landmarks
+    for label, step in zip(nodes_run.labels, nodes_run.chosen.steps):
+        rows = (table["posture"] == label).to_numpy()
+        rec.set_step(int(step))
+        part = table[rows]
+        rec.landmarks(part[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float), list(part["landmark"]), covariances(part))
+
+
+def log_poses(rec: Recorder, model, positions: np.ndarray, rotations: np.ndarray) -> None:
+    """Every body's frame and its secondary nodes (body frame) at every step."""
+    frames = {b: model.local[model.landmark_body == i] for i, b in enumerate(model.body_names)}
+    for step in range(positions.shape[0]):
+        rec.set_step(step)
+        rec.vertebrae(model.body_names, positions[step], matrix_to_quaternion(rotations[step]), frames)
+
+
+def log_structure(rec: Recorder, model, positions: np.ndarray, rotations: np.ndarray, result) -> None:
+    """Bars and discs coloured by force, applied forces and joint reaction changes, per increment."""
+    s = model.structure
+    chain = model.chain_index
+    st = result.structural
+    for k in range(st.applied.shape[0]):
+        p, r = positions[k + 1][chain], rotations[k + 1][chain]
+        ends_sup = np.einsum("lij,lej->lei", r[s.superior], s.bar_arm_superior) + p[s.superior][:, None]
+        ends_inf = np.einsum("lij,lej->lei", r[s.inferior], s.bar_arm_inferior) + p[s.inferior][:, None]
+        disc_sup = np.einsum("lij,lj->li", r[s.superior], s.disc_arm_superior) + p[s.superior]
+        disc_inf = np.einsum("lij,lj->li", r[s.inferior], s.disc_arm_inferior) + p[s.inferior]
+        labels = [f"{lv}.{e}" for lv in s.level_names for e in s.element_names] + [f"{lv}.VB" for lv in s.level_names]
+        starts = np.vstack([ends_sup.reshape(-1, 3), disc_sup])
+        ends = np.vstack([ends_inf.reshape(-1, 3), disc_inf])
+        forces = np.concatenate([st.bar_force[k].reshape(-1), -st.disc_end_forces[k, :, 0]])
+        rec.set_step(k + 1)
+        rec.lines("elements", starts, ends, forces, labels)
+        rec.arrows("applied", p, st.applied[k][:, :3], list(s.body_names))
+        rec.arrows("reactions", st.joint_point[k], st.joint_reaction[k][:, :3], list(s.level_names))
+
+
+def log_lp(rec: Recorder, name: str, lp, step: int) -> None:
+    """Strands scaled by force, the objective, slack and residual per equation, at ``step``."""
+    forces = lp.tables["muscle_forces"]
+    rec.set_step(step)
+    origin = forces[["origin_X_mm", "origin_Y_mm", "origin_Z_mm"]].to_numpy(float)
+    insertion = forces[["insertion_X_mm", "insertion_Y_mm", "insertion_Z_mm"]].to_numpy(float)
+    rec.lines("strands", origin, insertion, forces["force_N"].to_numpy(float), list(forces["strand"]))
+    rec.scalar(f"lp/{name}/objective", lp.objective)
+    residuals = lp.tables["residuals"]
+    rec.bars(f"lp/{name}/slack", residuals["slack"].to_numpy(float))
+    rec.bars(f"lp/{name}/residual", residuals["residual"].to_numpy(float))
+
+
+def record_run(path: Path, subject, stereo, nodes_run, model, positions, rotations, result, numbers: dict,
+               markdown: str) -> None:
+    """Write the whole run's recording to ``path`` (closed on return, so it can be read)."""
+    rec = Recorder(path, recording_id=f"spinal-run-{subject.name}")
+    try:
+        log_films(rec, stereo)
+        log_landmarks(rec, stereo, nodes_run)
+        log_poses(rec, model, positions, rotations)
+        log_structure(rec, model, positions, rotations, result)
+        log_lp(rec, "upright", result.upright, 0)
+        log_lp(rec, "deformed", result.deformed, positions.shape[0] - 1)
+        rec.summary(markdown, numbers)
+    finally:
+        rec.close()

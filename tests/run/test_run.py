@@ -1,0 +1,85 @@
+"""spinal run end to end on the sample subject: outputs, recording, review, atomic failure."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from spinal.cli import main
+from spinal.review import read_recording
+from spinal.run import OUTPUT_FILES
+
+SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "boy11"
+
+
+def config_copy(folder, *edits):
+    """The sample run config, relative paths made absolute, with (old, new) edits, written into ``folder``."""
+    text = (SAMPLE / "run.toml").read_text().replace('"stereo/', f'"{SAMPLE}/stereo/')
+    text = text.replace('path = "."', f'path = "{SAMPLE}"')
+    for old, new in edits:
+        assert old in text
+        text = text.replace(old, new)
+    path = Path(folder) / "run.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "out"
+    assert main(["run", str(SAMPLE / "run.toml"), "--out", str(out)]) == 0
+    return out
+
+
+def test_every_listed_output_is_written(run_dir):
+    missing = [name for name in OUTPUT_FILES if not (run_dir / name).is_file()]
+    assert not missing
+    assert sorted(p.name for p in run_dir.parent.iterdir()) == ["out"]      # no staging folder left
+
+
+def test_recording_has_the_documented_entities_at_every_step(run_dir):
+    contents = read_recording(run_dir / "recording.rrd")
+    steps = contents.steps
+    for entity in ("/world/landmarks", "/world/landmarks/uncertainty", "/world/vertebrae/T7",
+                   "/world/vertebrae/T7/nodes", "/world/strands"):
+        assert steps[entity] == [0, 1], entity
+    for entity in ("/world/elements", "/world/applied", "/world/reactions", "/lp/deformed/slack"):
+        assert steps[entity] == [1], entity
+    assert "/films/flexion.0/film1/readings" in steps and "/summary" in steps
+
+
+def test_review_reproduces_summary_numbers_exactly(run_dir, capsys):
+    summary = json.loads((run_dir / "summary.json").read_text())
+    numbers = read_recording(run_dir / "recording.rrd").numbers
+    assert numbers["deformed"]["objective"] == summary["deformed"]["objective"]
+    assert numbers["largest_slack"] == summary["largest_slack"]
+    assert main(["review", str(run_dir / "recording.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert repr(summary["deformed"]["objective"]) in out and repr(summary["largest_slack"]) in out
+
+
+def test_compare_shows_a_different_reaction_weight(run_dir, tmp_path, capsys):
+    path = config_copy(tmp_path, ("reaction_weight = 2.5", "reaction_weight = 1.0"),
+                       ("moment_weight_upright = 16.0", "moment_weight_upright = 12.0"))
+    assert main(["run", str(path), "--out", str(tmp_path / "w1")]) == 0
+    capsys.readouterr()
+    assert main(["review", str(run_dir / "recording.rrd"), "--compare", str(tmp_path / "w1" / "recording.rrd")]) == 0
+    out = capsys.readouterr().out
+    assert "upright.objective" in out
+
+
+def test_failed_run_leaves_earlier_outputs(run_dir, tmp_path, capsys):
+    out = tmp_path / "keep"
+    shutil.copytree(run_dir, out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    bad = tmp_path / "bad.csv"
+    bad.write_text((SAMPLE / "stereo" / "readings.csv").read_text().replace("flexion.1,T7.SP_tip,", "flexion.1,T7.SP_tip,x", 1))
+    (tmp_path / "cfg").mkdir()
+    path = config_copy(tmp_path / "cfg", (f'"{SAMPLE}/stereo/readings.csv"', f'"{bad}"'))
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.csv" in err[0] and "row" in err[0]
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "cfg", "keep"]
