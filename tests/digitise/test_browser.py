@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from selenium.webdriver.common.action_chains import ActionChains
+from selenium.webdriver.common.actions.wheel_input import ScrollOrigin
 from selenium.webdriver.common.by import By
 from selenium.webdriver.common.keys import Keys
 from selenium.webdriver.support.ui import WebDriverWait
@@ -84,12 +85,34 @@ def detected_fiducials(tmp_path):
     return out
 
 
+def check_wheel_zoom_and_drag_pan(driver):
+    """The wheel zooms about the cursor; a drag pans and picks nothing."""
+    canvas = driver.find_element(By.ID, "canvas1")
+    view = "return Object.assign({}, digitiser.films[0].view)"
+    before = driver.execute_script(view)
+    under = driver.execute_script("return digitiser.canvasToImage(1, 250, 300)")
+    ActionChains(driver).scroll_from_origin(ScrollOrigin.from_element(canvas, 50, -50), 0, -120).perform()
+    WebDriverWait(driver, 5, poll_frequency=POLL_S).until(lambda d: d.execute_script(view)["scale"] != before["scale"])
+    scale = driver.execute_script(view)["scale"]
+    assert scale == pytest.approx(1.25 * before["scale"])
+    # the image point under the cursor stays put (to 1 canvas px: chromedriver rounds the pointer position)
+    np.testing.assert_allclose(driver.execute_script("return digitiser.canvasToImage(1, 250, 300)"), under,
+                               atol=1.0 / scale)
+    zoomed, requests = driver.execute_script(view), request_count(driver)
+    ActionChains(driver).move_to_element_with_offset(canvas, 0, 0).click_and_hold().move_by_offset(40, 25) \
+        .release().perform()
+    panned = driver.execute_script(view)
+    assert (panned["offsetX"] - zoomed["offsetX"], panned["offsetY"] - zoomed["offsetY"]) == pytest.approx((40, 25))
+    assert request_count(driver) == requests and not driver.execute_script("return digitiser.state.picks")
+
+
 def test_pick_epipolar_save_reconstruct(browser, digitiser_factory, tmp_path, truth_px, truth_world,
                                         detected_fiducials):
     readings = tmp_path / "readings.csv"
     server = digitiser_factory(readings)
     assert server.url.startswith("http://127.0.0.1:")
     wait_ready(browser, server.url)
+    check_wheel_zoom_and_drag_pan(browser)
     first = truth_xy(truth_px, FILM1.name, "landmark", LANDMARKS)
     second = truth_xy(truth_px, FILM2.name, "landmark", LANDMARKS)
     page_results = {}
