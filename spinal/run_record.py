@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 from geometry.rotations import matrix_to_quaternion
 from spinal.record import Recorder
@@ -22,16 +23,26 @@ def covariances(landmarks) -> np.ndarray:
     return cov
 
 
-def log_films(rec: Recorder, stereo) -> None:
-    """Each posture's two films: raw readings, corrected readings (static entities)."""
-    frame = stereo.readings.frame
-    raw = film_coordinates(stereo.readings.values, stereo.readings.mode)
-    fixed = film_coordinates(stereo.corrected, stereo.readings.mode)
-    for posture in frame["posture"].unique():
-        rows = (frame["posture"] == posture).to_numpy()
-        labels = list(frame.loc[rows, "landmark"])
+def log_films(rec: Recorder, readings, corrected: np.ndarray) -> None:
+    """Each posture's two films: raw readings and corrected readings, mm (static entities)."""
+    frame = readings.frame
+    id_column = "landmark" if "landmark" in frame.columns else frame.columns[1]
+    postures = frame["posture"] if "posture" in frame.columns else np.full(len(frame), "phantom")
+    raw = film_coordinates(readings.values, readings.mode)
+    fixed = film_coordinates(corrected, readings.mode)
+    for posture in pd.unique(np.asarray(postures)):
+        rows = np.asarray(postures) == posture
+        labels = list(frame.loc[rows, id_column])
         for film, cols in ((1, slice(0, 2)), (2, slice(2, 4))):
             rec.film(str(posture), film, raw[rows, cols], labels, corrected_mm=fixed[rows, cols])
+
+
+def log_reconstruction(rec: Recorder, landmarks: pd.DataFrame) -> None:
+    """Reconstructed landmarks of every posture, each posture at its index on the step timeline."""
+    for step, posture in enumerate(landmarks["posture"].unique()):
+        part = landmarks[landmarks["posture"] == posture]
+        rec.set_step(step)
+        rec.landmarks(part[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float), list(part["landmark"]), covariances(part))
 
 
 def log_landmarks(rec: Recorder, stereo, nodes_run) -> None:
@@ -52,25 +63,41 @@ def log_poses(rec: Recorder, model, positions: np.ndarray, rotations: np.ndarray
         rec.vertebrae(model.body_names, positions[step], matrix_to_quaternion(rotations[step]), frames)
 
 
-def log_structure(rec: Recorder, model, positions: np.ndarray, rotations: np.ndarray, result) -> None:
-    """Bars and discs coloured by force, applied forces and joint reaction changes, per increment."""
-    s = model.structure
-    chain = model.chain_index
-    st = result.structural
-    for k in range(st.applied.shape[0]):
-        p, r = positions[k + 1][chain], rotations[k + 1][chain]
+def log_structure(rec: Recorder, structure, chain_positions: np.ndarray, chain_rotations: np.ndarray,
+                  result) -> None:
+    """Bars and discs coloured by force, applied forces and joint reaction changes, per increment.
+
+    chain_positions, chain_rotations : (n + 1, C, ...) poses of the structural model's bodies
+    result : solve.structural.IncrementalResult
+    """
+    s = structure
+    labels = [f"{lv}.{e}" for lv in s.level_names for e in s.element_names] + [f"{lv}.VB" for lv in s.level_names]
+    for k in range(result.applied.shape[0]):
+        p, r = chain_positions[k + 1], chain_rotations[k + 1]
         ends_sup = np.einsum("lij,lej->lei", r[s.superior], s.bar_arm_superior) + p[s.superior][:, None]
         ends_inf = np.einsum("lij,lej->lei", r[s.inferior], s.bar_arm_inferior) + p[s.inferior][:, None]
         disc_sup = np.einsum("lij,lj->li", r[s.superior], s.disc_arm_superior) + p[s.superior]
         disc_inf = np.einsum("lij,lj->li", r[s.inferior], s.disc_arm_inferior) + p[s.inferior]
-        labels = [f"{lv}.{e}" for lv in s.level_names for e in s.element_names] + [f"{lv}.VB" for lv in s.level_names]
         starts = np.vstack([ends_sup.reshape(-1, 3), disc_sup])
         ends = np.vstack([ends_inf.reshape(-1, 3), disc_inf])
-        forces = np.concatenate([st.bar_force[k].reshape(-1), -st.disc_end_forces[k, :, 0]])
+        forces = np.concatenate([result.bar_force[k].reshape(-1), -result.disc_end_forces[k, :, 0]])  # tension +
         rec.set_step(k + 1)
         rec.lines("elements", starts, ends, forces, labels)
-        rec.arrows("applied", p, st.applied[k][:, :3], list(s.body_names))
-        rec.arrows("reactions", st.joint_point[k], st.joint_reaction[k][:, :3], list(s.level_names))
+        rec.arrows("applied", p, result.applied[k][:, :3], list(s.body_names))
+        rec.arrows("reactions", result.joint_point[k], result.joint_reaction[k][:, :3], list(s.level_names))
+
+
+def record_stage(path: str | Path, name: str, log) -> None:
+    """Write one stage command's recording: ``log(recorder)`` fills it; written to a temporary name
+    and renamed, so a failure leaves no partial file."""
+    target = Path(path)
+    partial = target.with_name(f".{target.name}.partial")
+    rec = Recorder(partial, recording_id=f"spinal-{name}")
+    try:
+        log(rec)
+    finally:
+        rec.close()
+    partial.replace(target)
 
 
 def log_lp(rec: Recorder, name: str, lp, step: int) -> None:
@@ -91,10 +118,11 @@ def record_run(path: Path, subject, stereo, nodes_run, model, positions, rotatio
     """Write the whole run's recording to ``path`` (closed on return, so it can be read)."""
     rec = Recorder(path, recording_id=f"spinal-run-{subject.name}")
     try:
-        log_films(rec, stereo)
+        log_films(rec, stereo.readings, stereo.corrected)
         log_landmarks(rec, stereo, nodes_run)
         log_poses(rec, model, positions, rotations)
-        log_structure(rec, model, positions, rotations, result)
+        log_structure(rec, model.structure, positions[:, model.chain_index], rotations[:, model.chain_index],
+                      result.structural)
         log_lp(rec, "upright", result.upright, 0)
         log_lp(rec, "deformed", result.deformed, positions.shape[0] - 1)
         rec.summary(markdown, numbers)

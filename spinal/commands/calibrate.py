@@ -13,7 +13,7 @@ from spinal.readings import fiducial_arrays, match_phantom, read_fiducials, read
 from stereo.calibrate import FILM2_NAMES, GEOMETRY_NAMES, calibrate_geometry, correct_film2
 from stereo.distortion import fit_brown_conrady, fit_grid_polynomial
 from stereo.dlt import fit_dlt, triangulate
-from stereo.pipeline import correct_readings, film_coordinates, register_pair
+from stereo.pipeline import correct_readings, film_coordinates, reconstruct_corrected, register_pair
 from stereo.reconstruct import reconstruct
 from stereo.setup import StereoSetup, setup_to_toml_text, write_text_atomic
 from stereo.validate import format_report, validation_report
@@ -49,6 +49,9 @@ def register(subparsers) -> None:
                                                                "(dimensionless, default 5)")
     parser.add_argument("--grid-residuals", metavar="RESIDUALS.csv", default=None,
                         help="write the grid residual map (node, x_mm, y_mm, dx_mm, dy_mm); default: not written")
+    parser.add_argument("--record", metavar="FILE.rrd", default=None,
+                        help="also write a rerun recording of this stage (entity tree of spinal.record; "
+                             "default: none)")
     parser.set_defaults(func=run)
 
 
@@ -155,6 +158,16 @@ def validate_and_record(setup: StereoSetup, result, truth: np.ndarray, film: np.
     return setup.with_geometry(result.geometry, projection_matrices=matrices, calibration=calibration)
 
 
+def record_phantom(rec, readings, film: np.ndarray, setup) -> None:
+    """The phantom's two films (corrected readings, mm) and its beads reconstructed with the fitted set-up."""
+    labels = [str(p) for p in readings.frame["point"]]
+    rec.film("phantom", 1, film[:, :2], labels)
+    rec.film("phantom", 2, film[:, 2:], labels)
+    points, cov = reconstruct_corrected(film, "digitised", setup, readings.sigma(setup.sigma_mm))
+    rec.set_step(0)
+    rec.landmarks(points, labels, cov)
+
+
 def run(args) -> int:
     setup, residual_map = fit_distortion(args, starting_setup(args))
     readings = read_readings(args.readings, id_columns=("point",))
@@ -166,6 +179,9 @@ def run(args) -> int:
         film = correct_film2(film, np.array([result.values[n] for n in FILM2_NAMES]))
     fitted = validate_and_record(setup, result, truth, film, str(args.readings))
     write_text_atomic(Path(args.output), setup_to_toml_text(fitted))
+    if args.record:
+        from spinal.run_record import record_stage
+        record_stage(args.record, "calibrate", lambda rec: record_phantom(rec, readings, film, fitted))
     if residual_map is not None and args.grid_residuals:
         write_text_atomic(Path(args.grid_residuals),
                           residual_map.to_csv(index=False, float_format="%.6g", lineterminator="\n"))

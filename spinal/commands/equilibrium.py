@@ -54,6 +54,9 @@ def register(subparsers) -> None:
                    help="capacity bound: strand force <= PCSA x this stress, N/mm^2; default none")
     p.add_argument("--mps", help="also write the LP to this MPS file (thesis 6.2; names as in residuals.csv); default none")
     p.add_argument("-o", "--output", required=True, help="output folder (created; files replaced atomically); required")
+    p.add_argument("--record", metavar="FILE.rrd", default=None,
+                        help="also write a rerun recording of this stage (entity tree of spinal.record; "
+                             "default: none)")
     p.set_defaults(func=run)
 
 
@@ -202,6 +205,11 @@ def run(args) -> int:
     result = solve_step(model, subject, poses, secondary, args.step, options, dead_load_N=args.dead_load_N,
                         appliances=appliances, known=known, iis=args.iis, mps=args.mps)
     write_outputs(result, Path(args.output), {"step": args.step})
+    if args.record and result.optimal:
+        from spinal.run_record import log_lp, record_stage
+        record_stage(args.record, "equilibrium", lambda rec: (
+            log_lp(rec, "known" if known is not None else "free", result, args.step),
+            rec.summary(f"# spinal equilibrium, step {args.step}", result.summary())))
     s = result.summary()
     print(f"status {result.status}, objective {result.objective:.6g}, total muscle force "
           f"{s['total_muscle_force_N'] or float('nan'):.1f} N, max |Ax-b| {result.max_residual:.2e}")

@@ -41,6 +41,9 @@ def register(subparsers) -> None:
                              "the points of a pair (mm^2; default reading)")
     parser.add_argument("-o", "--output", required=True, metavar="LANDMARKS.csv",
                         help="output (required): posture, landmark, X_mm, Y_mm, Z_mm, 6 covariance terms (mm^2), y_parallax_mm")
+    parser.add_argument("--record", metavar="FILE.rrd", default=None,
+                        help="also write a rerun recording of this stage (entity tree of spinal.record; "
+                             "default: none)")
     parser.set_defaults(func=run)
 
 
@@ -148,7 +151,12 @@ def run(args) -> int:
     points, covariance = reconstruct_corrected(corrected, readings.mode, setup, sigma)
     if args.covariance == "full":
         covariance = covariance + systematic_part(readings, setup, registrations)
-    write_landmarks(landmarks_frame(readings, points, covariance, parallax), output, setup)
+    table = landmarks_frame(readings, points, covariance, parallax)
+    write_landmarks(table, output, setup)
+    if args.record:
+        from spinal.run_record import log_films, log_reconstruction, record_stage
+        record_stage(args.record, "reconstruct",
+                     lambda rec: (log_films(rec, readings, corrected), log_reconstruction(rec, table)))
     if setup.projection_matrices is not None:
         other = replace(setup, mode="ideal" if setup.mode == "projective" else "projective")
         gap = np.linalg.norm(reconstruct_corrected(corrected, readings.mode, other, sigma)[0] - points, axis=1)

@@ -60,6 +60,9 @@ def register(subparsers) -> None:
                         "(mm); default subject")
     p.add_argument("--increments", type=int, default=1,
                    help="increments per step, motion split along each level's screw (count); default 1")
+    p.add_argument("--record", metavar="FILE.rrd", default=None,
+                   help="also write a rerun recording of this stage (entity tree of spinal.record; "
+                        "default: none)")
     p.set_defaults(func=run)
 
 
@@ -264,7 +267,13 @@ def run(args) -> int:
         raise InputError(None, "bad option", key="--increments", expected="an integer >= 1", found=args.increments)
     subject = load_subject(args.subject)
     poses, secondary = read_node_source(args.nodes)
-    tables, info, *_ = analyse_node_set(subject, poses, secondary, args.increments, args.arms)
+    tables, info, result, model, positions, rotations = analyse_node_set(subject, poses, secondary,
+                                                                          args.increments, args.arms)
     write_outputs(args.out, tables, info)
+    if args.record:
+        from spinal.run_record import log_structure, record_stage
+        record_stage(args.record, "structural", lambda rec: (
+            log_structure(rec, model, positions, rotations, result),
+            rec.summary("# spinal structural", info)))
     print_summary(info, args.out)
     return 0
