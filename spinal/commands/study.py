@@ -1,0 +1,111 @@
+"""``spinal study``: sensitivity of the complete model to geometric accuracy (thesis ch. 10.4, 11).
+
+Measures a known truth posture many times with controlled error (on the film readings, propagated
+through the stereo stage, or on the 3-D landmarks), runs the complete model on every measurement
+and reports at what accuracy the deformed-posture equilibrium closes. Results stream to Parquet
+parts in OUT_DIR, so a killed study started again with the same options resumes; a folder holding
+a different study is refused. Writes OUT_DIR/trials.parquet, summary.csv, report.md, figures/*.png,
+recording.rrd, summary.json and timings.json (wall-clock figures, kept out of the trial table).
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+import types
+from pathlib import Path
+
+from spinal.errors import InputError
+
+
+def _one_line_error(parser, message):
+    """argparse's error, as one line (exit status 2)."""
+    print(f"spinal study: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def register(subparsers) -> None:
+    """Add the ``study`` subcommand."""
+    from spinal.study import DEFAULT_CHUNK, DEFAULT_TOLERANCE, DEFAULT_TRUTH
+    p = subparsers.add_parser("study", help="sensitivity study: feasibility of the complete model against sigma",
+                              description=__doc__)
+    p.error = types.MethodType(_one_line_error, p)
+    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (subject, stereo set-up, loads, LP); required")
+    p.add_argument("--sigma-mm", dest="sigma_mm", type=float, action="append", required=True, metavar="MM",
+                   help="standard deviation of the measurement error, mm (> 0); repeat for a sweep; required")
+    p.add_argument("--trials", type=int, required=True, metavar="N", help="trials per sigma (count, >= 1); required")
+    p.add_argument("--noise-on", dest="noise_on", choices=("readings", "landmarks"), default="landmarks",
+                   help="where the error is added: film readings (mm on the film, propagated by eq. 5-4..5-6) "
+                        "or 3-D landmarks (mm, the thesis's framing); default landmarks")
+    p.add_argument("--seed", type=int, default=0, metavar="S",
+                   help="root of the per-trial SeedSequence (integer >= 0); default 0")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, metavar="K",
+                       help="local worker processes (count, >= 1); default 1 (serial)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="address of an existing Dask scheduler (tcp://host:port); default none")
+    p.add_argument("--dask", action="store_true",
+                   help="run the --workers on a Dask LocalCluster instead of a process pool; default off")
+    p.add_argument("--truth", type=Path, default=None, metavar="POSTURE.csv",
+                   help=f"truth posture file (step, body, X_mm .. qz; mm, quaternion); default "
+                        f"SUBJECT/{DEFAULT_TRUTH}")
+    p.add_argument("--final-step", dest="final_step", type=int, default=None, metavar="K",
+                   help="last step of the truth used (steps 0..K; count >= 1); default the file's last step")
+    p.add_argument("--tolerance", type=float, default=DEFAULT_TOLERANCE, metavar="REL",
+                   help="feasible when the largest slack <= REL x the largest equilibrant force (N) and moment "
+                        f"(N mm) (dimensionless, > 0); default {DEFAULT_TOLERANCE:g}")
+    p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK, metavar="N",
+                   help=f"trials per task and per Parquet part (count, >= 1); default {DEFAULT_CHUNK}")
+    p.add_argument("--no-progress", dest="progress", action="store_false",
+                   help="no progress bar (trials per second); default: shown")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR", help="study folder; required")
+    p.set_defaults(func=run)
+
+
+def check_options(args) -> None:
+    """One-line InputError for a malformed option, before anything is written."""
+    for sigma in args.sigma_mm:
+        if not (math.isfinite(sigma) and sigma > 0):
+            raise InputError(None, "out of range", key="--sigma-mm", expected="a value > 0 mm", found=sigma)
+    if len(set(args.sigma_mm)) != len(args.sigma_mm):
+        raise InputError(None, "repeated value", key="--sigma-mm", expected="distinct sigmas", found=args.sigma_mm)
+    for name, value in (("--trials", args.trials), ("--workers", args.workers), ("--chunk", args.chunk)):
+        if value < 1:
+            raise InputError(None, "out of range", key=name, expected="an integer >= 1", found=value)
+    if args.seed < 0:
+        raise InputError(None, "out of range", key="--seed", expected="an integer >= 0", found=args.seed)
+    if args.final_step is not None and args.final_step < 1:
+        raise InputError(None, "out of range", key="--final-step", expected="an integer >= 1", found=args.final_step)
+    if not (math.isfinite(args.tolerance) and args.tolerance > 0):
+        raise InputError(None, "out of range", key="--tolerance", expected="a value > 0", found=args.tolerance)
+    if args.scheduler and args.dask:
+        raise InputError(None, "conflicting options", key="--dask", expected="either --dask (local) or --scheduler")
+    if args.out.exists() and not args.out.is_dir():
+        raise InputError(args.out, "not a folder", key="--out", expected="a study folder")
+
+
+def run(args) -> int:
+    from spinal.config import load_config
+    from spinal.study import DEFAULT_TRUTH, append_timings, build_spec, finish_study, trial_chunk
+    from spinal.study_exec import StudyPlan, connect_scheduler, execute
+    check_options(args)
+    config = load_config(args.config)
+    truth = args.truth if args.truth is not None else Path(config.subject.path) / DEFAULT_TRUTH
+    if not truth.is_file():
+        raise InputError(truth, "truth posture file not found", key="--truth",
+                         expected="a posture CSV (e.g. --truth sample_data/boy11/postures/flexion.csv --final-step 1)")
+    spec = build_spec(config, truth.resolve(), args.final_step, args.noise_on, args.tolerance)
+    if args.scheduler:                       # fail fast (and before writing anything) on a bad address
+        connect_scheduler(args.scheduler).close()
+    plan = StudyPlan(tuple(float(s) for s in args.sigma_mm), args.trials, args.seed, args.noise_on, args.chunk,
+                     f"{Path(args.config).resolve()}#{spec.key}")
+    start = time.perf_counter()
+    timing = execute(args.out, plan, trial_chunk, spec, workers=args.workers, scheduler=args.scheduler,
+                     dask_local=args.dask, progress=args.progress)
+    append_timings(args.out / "timings.json", timing | {"finished_unix_s": time.time()})
+    numbers = finish_study(args.out, spec, plan)
+    print(f"study: {timing['trials_run']} trial(s) run in {timing['elapsed_s']:.1f} s "
+          f"({timing['trials_per_s']:.1f} trials/s, {timing['executor']}); total {time.perf_counter() - start:.1f} s")
+    print((args.out / "report.md").read_text().split("## Answer\n\n")[1].split("\n\n")[0])
+    return 0
