@@ -120,9 +120,10 @@ def test_spine_length_is_415mm(subject, world):
 
 def test_generator_reproduces_the_shipped_files(tmp_path):
     make_subject.write_subject(tmp_path / "boy11")
-    names = sorted(p.relative_to(SAMPLE).as_posix() for p in SAMPLE.rglob("*.csv")) + ["subject.toml"]
-    names = [n for n in names if not n.startswith(("stereo/", "studies/"))]
-    match, mismatch, errors = filecmp.cmpfiles(SAMPLE, tmp_path / "boy11", names, shallow=False)
+    written = tmp_path / "boy11"
+    names = sorted(p.relative_to(written).as_posix() for p in written.rglob("*") if p.is_file())
+    assert "muscles.csv" in names and "postures/flexion.csv" in names
+    match, mismatch, errors = filecmp.cmpfiles(SAMPLE, written, names, shallow=False)
     assert not mismatch and not errors
 
 
