@@ -102,7 +102,7 @@ class StereoSetup:
             raise ValueError(f"{path}: not valid TOML: {exc}") from None
         except UnicodeDecodeError as exc:
             raise ValueError(f"{path}: not UTF-8 text ({exc.reason})") from None
-        return _setup_from_dict(data, _Keys(path))
+        return setup_from_dict(data, TomlKeys(path))
 
     def to_toml(self, path: str | Path) -> None:
         """Write the set-up atomically (temp file in the same folder, then os.replace)."""
@@ -122,7 +122,7 @@ def write_text_atomic(path: Path, text: str) -> None:
         raise
 
 
-class _Keys:
+class TomlKeys:
     """Typed access to TOML keys with one-line errors naming the file and key."""
 
     def __init__(self, path: Path):
@@ -188,10 +188,12 @@ _FIDUCIAL_KEYS = ("transform", "ransac_threshold_mm", "ids", "x_mm", "y_mm")
 _DISTORTION_KEYS = ("model", "centre_mm", "scale_mm", "coefficients", "degree", "coefficients_x_mm",
                     "coefficients_y_mm")
 _PROJECTIVE_KEYS = ("film1_matrix", "film2_matrix")
-_SECTIONS = ("stereo", "readings", "checks", "fiducials", "distortion", "projective", "calibration")
+# [scan] (scan resolution and orientation of digitised films) is read by stereo.scans; accepted here so one
+# set-up file serves both the digitiser and the reconstruction.
+_SECTIONS = ("stereo", "readings", "checks", "fiducials", "distortion", "projective", "calibration", "scan")
 
 
-def _setup_from_dict(data: dict, keys: _Keys) -> StereoSetup:
+def setup_from_dict(data: dict, keys: TomlKeys) -> StereoSetup:
     for name in data:
         if name not in _SECTIONS:
             raise keys.error(name, "a section among " + ", ".join(_SECTIONS), name)
@@ -219,7 +221,7 @@ def _setup_from_dict(data: dict, keys: _Keys) -> StereoSetup:
     return StereoSetup(**values)
 
 
-def _calibration(data: dict, keys: _Keys) -> dict | None:
+def _calibration(data: dict, keys: TomlKeys) -> dict | None:
     """The [calibration] record; its geometry_covariance_mm2 must be 4 rows of 4 numbers."""
     table = data.get("calibration")
     if table is None:
@@ -237,7 +239,7 @@ def _calibration(data: dict, keys: _Keys) -> dict | None:
     return dict(table)
 
 
-def _fiducials(data: dict, keys: _Keys) -> FiducialSet | None:
+def _fiducials(data: dict, keys: TomlKeys) -> FiducialSet | None:
     table = keys.table(data, "fiducials", False, _FIDUCIAL_KEYS)
     if table is None:
         return None
@@ -254,7 +256,7 @@ def _fiducials(data: dict, keys: _Keys) -> FiducialSet | None:
     return FiducialSet(tuple(ids), np.column_stack([x, y]), transform, threshold)
 
 
-def _distortion(data: dict, keys: _Keys) -> BrownConrady | GridPolynomial | None:
+def _distortion(data: dict, keys: TomlKeys) -> BrownConrady | GridPolynomial | None:
     table = keys.table(data, "distortion", False, _DISTORTION_KEYS)
     if table is None:
         return None
@@ -273,7 +275,7 @@ def _distortion(data: dict, keys: _Keys) -> BrownConrady | GridPolynomial | None
                           keys.numbers(table, "distortion", "coefficients_y_mm", n_terms))
 
 
-def _projective(data: dict, keys: _Keys) -> np.ndarray | None:
+def _projective(data: dict, keys: TomlKeys) -> np.ndarray | None:
     table = keys.table(data, "projective", False, _PROJECTIVE_KEYS)
     if table is None:
         return None

@@ -10,7 +10,7 @@ import numpy as np
 
 from spinal.errors import InputError
 from stereo.scans import ScanGeometry, scan_from_table
-from stereo.setup import StereoSetup, _Keys, _setup_from_dict
+from stereo.setup import StereoSetup, TomlKeys, setup_from_dict
 
 
 def load_scan_setup(path: str | Path) -> tuple[StereoSetup, ScanGeometry]:
@@ -34,7 +34,7 @@ def load_scan_setup(path: str | Path) -> tuple[StereoSetup, ScanGeometry]:
         raise InputError(path, "missing section [scan] (scan resolution and orientation of the films)", key="scan",
                          expected="mm_per_pixel or dpi, orientation, film_size_mm")
     scan = scan_from_table(data.pop("scan"), str(path))
-    return _setup_from_dict(data, _Keys(path)), scan
+    return setup_from_dict(data, TomlKeys(path)), scan
 
 
 def read_scan(path: str | Path, scan: ScanGeometry) -> np.ndarray:
