@@ -1,24 +1,43 @@
 """Self-consistent deformed postures: synthetic truth for which the complete model closes exactly.
 
-The thesis never obtained a feasible deformed-posture LP (ch. 10): its ±4 mm geometry could not
-say whether the model or the data were at fault. To test the chain we need postures for which the
-answer is known: with exact geometry, the deformed LP (known reactions, thesis 10.5) must need no
-slack. Such a posture is built from a target movement:
+The thesis never obtained a feasible deformed-posture LP (ch. 10.3: 19, 70 and 46 infeasible
+equations); with +-4 mm geometry it could not tell whether the data or the model was at fault
+(10.4 (a)-(c)). To test the chain we need postures for which the answer is known: with exact
+geometry the deformed LP (known reactions, slack of 10.5) must need no slack. Such a posture is
+found here from a target movement, as the thesis did by hand for case 10.3 (a) ("successive
+adjustments to obtain a deformation which would seemingly give suitable forces"), but exactly.
 
-1. start from the target poses (steps 0..n) and the loads that hold them, i.e. the applied forces
-   of the structural inverse analysis per increment (MJJ1);
-2. run the complete model; keep the strand forces its deformed LP chooses (least slack);
-3. with those forces fixed, the equations' residual is the wrench each body lacks; ask the
-   structure to supply it: subtract it from the last increment's load and solve the forward
-   problem (loads -> deformation, same model) from the upright posture;
-4. repeat until the largest residual is below ``tol`` times the largest load.
+Unknowns: the final poses of the movable vertebrae (6 per body, world translation in mm and
+rotation vector) and the strand forces F >= 0 with the coupling rows. Equations: the deformed
+LP's six rows per body with the chain's known reactions R = R0 carried + dR(posture) (eq. 10-1),
+the head's rows passed to T1 through the free head/T1 reaction (the chain leaves it unknown).
+They are ``missing(x, F) = rest(x) - A(x) F = 0``: affine in F, stiff and non-linear in x
+(the structure's inverse analysis, MJJ1, turns 0.01 mm into newtons).
 
-The head has no structural elements (its joint with T1 stays unknown in the deformed LP), so the
-head's slack is handed to T1, through which the free head/T1 reaction passes it on.
+Method: sequential linear programming in HiGHS (an SL1LP trust-region method). Each step
+linearises at (x_k, F_k): ``missing_k + J_k dx - A_k (F - F_k) = 0``, with ``J_k`` the
+finite-difference derivative of the missing wrench with respect to the posture at fixed F_k,
+and solves one LP over both the posture change dx (trust region |dx| <= radius) and the forces F.
 
-The forward solve is the exact inverse of the incremental analysis on its own increments, so the
-posture it returns is reproduced by the analysis the chain runs; the fixed point is a posture
-where elastic forces, loads and some non-negative muscle forces are in equilibrium.
+1. Phase "target": minimise the largest deviation from the target pose (mm; rotations on a
+   20 mm arm) + 1e-2 x the summed deviation + 1e-5 x the chain's strand cost sum(w F),
+   the linearised residual elastic (penalty 1e3 per N); steps accepted on the ratio of actual
+   to predicted reduction of that merit function.
+2. Phase "polish": once the residual is below 1e-3 of the largest load and the deviation has
+   settled, minimise sum |dx| + 1e-3 sum |F - F_k| subject to the linearised equations (a
+   minimum-change Newton step) until the residual is at round-off (1e-10 of the largest load).
+
+Why this formulation (docs/consistent.md): holding F fixed and correcting the load (the
+first attempt) inverts ``I - K_geo K^-1``, which is nearly singular because the passive
+column under the carried compressive pre-load is close to buckling; here the muscles take
+the directions the structure cannot, and the posture is adjusted where the structure is stiff,
+where a hundredth of a millimetre is enough. The strand-cost term keeps the solution away from
+the edge of the muscles' feasible set, so that the chain's own LP at the truth (minimum strand
+cost, slack weight 1000) has dual prices below the slack weight and needs no slack.
+
+Between upright and final the path is the column interpolation of
+:func:`geometry.increments.interpolate_column` (what a run with ``steps = n`` builds), so
+only the final pose is free and the stored intermediate steps are that interpolation.
 """
 
 from __future__ import annotations
@@ -26,117 +45,408 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
-from solve.chain import ChainResult, CompleteModel
-from solve.structural import solve_forward
+from geometry.increments import interpolate_column
+from geometry.rotations import matrix_to_rotvec, rotvec_to_matrix
+from solve.chain import GROUND_KINDS, ChainResult, CompleteModel
+from solve.lp.assemble import MOMENT_ARM_MM
+from solve.lp.highs import INF, HighsSolver, LinearProgram
+
+ROTATION_ARM_MM = 20.0      # a rotation counts as its arc on 20 mm (about a vertebra's half-size)
+ROW_SCALE = np.array([1.0, 1.0, 1.0, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM])
+
+
+@dataclass(frozen=True)
+class ConsistencyOptions:
+    """Settings of :func:`make_consistent` (defaults used for the sample postures).
+
+    n_steps : increments from upright to final (the path is the column interpolation)
+    tol : final largest |missing| (N, or N mm on the 15 mm arm) relative to the largest load
+    switch_residual : phase "target" ends below this relative residual once the deviation
+        changes by less than ``settle_mm`` per iteration
+    spread_weight, strand_cost, residual_penalty : objective weights of phase "target" (per mm
+        of summed deviation, per weighted N of strand force sum(w F), per N of linear residual)
+    polish_force_weight : weight of sum |F - F_k| (per N) against sum |dx| (per mm) when polishing
+    radius_mm : initial trust radius on every posture component (mm; rotations on 20 mm)
+    fd_step_mm : finite-difference step of the posture Jacobian (mm; rotations on 20 mm)
+    max_iterations, polish_iterations : iteration limits of the two phases
+    """
+
+    n_steps: int = 1
+    tol: float = 1e-10
+    switch_residual: float = 1e-3
+    settle_mm: float = 1e-4
+    spread_weight: float = 1e-2
+    strand_cost: float = 1e-5
+    residual_penalty: float = 1e3
+    polish_force_weight: float = 1e-3
+    radius_mm: float = 1.0
+    fd_step_mm: float = 1e-6
+    max_iterations: int = 40
+    polish_iterations: int = 8
+
+    def __post_init__(self):
+        if int(self.n_steps) != self.n_steps or self.n_steps < 1:
+            raise ValueError(f"n_steps: expected a whole number >= 1, found {self.n_steps!r}")
+        for name in ("tol", "switch_residual", "settle_mm", "residual_penalty", "radius_mm", "fd_step_mm"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
+
+
+@dataclass(frozen=True)
+class Iteration:
+    """One trial step: phase ('target' or 'polish'), relative residual before it, largest
+    deviation from the target (mm) before it, trust radius (mm), largest |dx| (mm), accepted."""
+
+    phase: str
+    residual: float
+    deviation_mm: float
+    radius_mm: float
+    step_mm: float
+    accepted: bool
 
 
 @dataclass(frozen=True)
 class ConsistentPosture:
-    """positions (S, B, 3) mm, rotations (S, B, 3, 3) in bodies.csv order; history of the largest
-    slack relative to the largest load per iteration; the final chain result; status 'converged'
-    or 'max_iterations' or 'forward_failed'."""
+    """Outcome of :func:`make_consistent`.
+
+    positions : (S, B, 3) mm; rotations : (S, B, 3, 3); steps 0..n, bodies.csv order
+    strand_force_N : (n_strands,) forces that balance every body with the final posture
+    status : 'converged', 'max_iterations' or 'lp_failed' (HiGHS status in ``message``)
+    residual : largest |missing| relative to the largest load at the end
+    history : the trial steps
+    result : the complete model run on ``positions, rotations`` (its deformed LP's slack)
+    """
 
     positions: np.ndarray
     rotations: np.ndarray
-    history: tuple[float, ...]
-    result: ChainResult
+    strand_force_N: np.ndarray
     status: str
+    residual: float
+    history: tuple[Iteration, ...]
+    result: ChainResult
+    message: str = ""
 
 
-def body_poses(model: CompleteModel, chain_positions: np.ndarray, chain_rotations: np.ndarray,
-               upright_positions: np.ndarray, upright_rotations: np.ndarray):
-    """Chain-body poses (S, C, ...) -> every body (S, B, ...): the head rides on T1, ground stays."""
-    n_steps = chain_positions.shape[0]
-    positions = np.repeat(upright_positions[None], n_steps, axis=0)
-    rotations = np.repeat(upright_rotations[None], n_steps, axis=0)
-    positions[:, model.chain_index] = chain_positions
-    rotations[:, model.chain_index] = chain_rotations
+def inferior_indices(model: CompleteModel) -> np.ndarray:
+    """(B,) index of each body's inferior neighbour (bodies.csv ``inferior``), -1 for ground bodies."""
     names = model.body_names
-    head, t1 = names.index("head"), names.index("T1")
-    rel_rot = upright_rotations[t1].T @ upright_rotations[head]
-    rel_pos = upright_rotations[t1].T @ (upright_positions[head] - upright_positions[t1])
-    rotations[:, head] = rotations[:, t1] @ rel_rot
-    positions[:, head] = positions[:, t1] + rotations[:, t1] @ rel_pos
-    return positions, rotations
+    kinds = list(model.bodies["kind"])
+    below = [str(b) if isinstance(b, str) else "" for b in model.bodies["inferior"]]
+    return np.array([-1 if kinds[i] in GROUND_KINDS or below[i] not in names else names.index(below[i])
+                     for i in range(len(names))])
 
 
-def wrench_on_chain(model: CompleteModel, per_movable: np.ndarray, positions: np.ndarray) -> np.ndarray:
-    """Wrenches (M, 6) on the movable bodies (LP order) -> (C, 6) on the chain bodies, moments about
-    their final nodes; the head's share goes to T1, through which the free head/T1 reaction passes it."""
-    wrench = np.zeros((len(model.body_names), 6))
-    wrench[model.lp.layout.movable] = per_movable
-    head, t1 = model.body_names.index("head"), model.body_names.index("T1")
-    final = positions[-1]
-    moved = wrench[head].copy()
-    moved[3:] += np.cross(final[head] - final[t1], wrench[head, :3])
-    wrench[t1] += moved
-    return wrench[model.chain_index]
+def apply_step(positions: np.ndarray, rotations: np.ndarray, bodies: np.ndarray, step: np.ndarray):
+    """Poses (B, ...) with ``bodies`` moved by ``step`` (len(bodies) * 6: mm, rotation on 20 mm, world)."""
+    step = np.asarray(step, float).reshape(-1, 6)
+    p, r = positions.copy(), rotations.copy()
+    p[bodies] += step[:, :3]
+    r[bodies] = rotvec_to_matrix(step[:, 3:] / ROTATION_ARM_MM) @ rotations[bodies]
+    return p, r
 
 
-def _poses_for(model, p0, r0, loads):
-    """Forward solve of a load path -> every body's poses, or None when it fails."""
-    forward = solve_forward(model.structure, p0[model.chain_index], r0[model.chain_index], loads)
-    if forward.status != "converged":
-        return None
-    return body_poses(model, forward.positions, forward.rotations, p0, r0)
+def pose_deviation(positions: np.ndarray, rotations: np.ndarray, target_positions: np.ndarray,
+                   target_rotations: np.ndarray) -> np.ndarray:
+    """(..., 6) translation (mm) and rotation vector on 20 mm (mm) of each pose from its target."""
+    turn = rotations @ np.swapaxes(target_rotations, -1, -2)
+    return np.concatenate([positions - target_positions, ROTATION_ARM_MM * matrix_to_rotvec(turn)], axis=-1)
 
 
-def make_consistent(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray, *, tol: float = 1e-10,
-                    max_iter: int = 12) -> ConsistentPosture:
-    """Adjust a target movement (steps 0..n, bodies.csv order) until the deformed LP needs no slack.
+class ConsistencyProblem:
+    """The deformed LP's equations as functions of the final poses of the structure's movable bodies.
 
-    The strand forces are those the deformed LP chooses at the target (least slack); they are held
-    fixed while the last increment's load is corrected so that the missing wrench of every body
-    vanishes. The missing wrench depends on the correction through the forward solve and the
-    geometry (lines of action, moment arms of the weights): a flexible column under fixed loads is
-    far from linear (a 1 N change can move T1 by tens of mm), so the correction is found by
-    Newton's method with a finite-difference Jacobian, then Broyden updates, and a backtracking
-    line search. At the solution those strand forces balance every body, so the deformed LP is
-    feasible without slack.
+    Parameters
+    ----------
+    model : the complete model (its settings fix the upright LP, hence R0)
+    n_steps : increments from upright (bodies.csv) to the final posture
     """
-    positions, rotations = np.asarray(positions, float), np.asarray(rotations, float)
-    p0, r0 = positions[0], rotations[0]
-    first = model.run(positions, rotations, tables=False)
-    forces = first.deformed.strand_force_N
-    base = model.structural(positions, rotations).applied.copy()   # (n, C, 6) per increment
-    movable = ~model.structure.fixed
-    n_c = int(movable.sum())
-    scale = max(first.largest_load_N, 1e-300)
-    step_size = np.tile([1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2], n_c)     # N, N mm
 
-    def evaluate(correction):
-        loads = base.copy()
-        loads[-1][movable] -= correction.reshape(n_c, 6)
-        poses = _poses_for(model, p0, r0, loads)
-        if poses is None:
-            return None, None
-        missing = wrench_on_chain(model, model.equation_residual(*poses, first.upright, forces), poses[0])
-        return missing[movable].reshape(-1), poses
+    def __init__(self, model: CompleteModel, n_steps: int = 1):
+        self.model, self.n_steps = model, int(n_steps)
+        self.upright_positions, self.upright_rotations = model.upright_poses()
+        self.upright = model.solve_upright(self.upright_positions, self.upright_rotations, tables=False)
+        self.inferior = inferior_indices(model)
+        layout = model.lp.layout
+        self.free = model.chain_index[~np.asarray(model.structure.fixed, bool)]       # (C,) body indices
+        self.riders = layout.joint_superior[layout.joint_is_head]                    # the head
+        self.carriers = layout.joint_inferior[layout.joint_is_head]                  # T1
+        movable = list(layout.movable)
+        others = sorted(set(movable) - set(self.free) - set(self.riders))
+        if others or any(c not in self.free for c in self.carriers):
+            raise ValueError(f"consistent postures: expected every movable body in the structural model or "
+                             f"riding on one through a free reaction, found {[model.body_names[b] for b in others]}")
+        self.row_of = np.array([movable.index(b) for b in self.free])
+        self.rider_rows = np.array([movable.index(b) for b in self.riders], dtype=int)
+        self.carrier_slots = np.array([list(self.free).index(b) for b in self.carriers], dtype=int)
+        r0, p0 = self.upright_rotations, self.upright_positions
+        low = self.carriers
+        self.rider_rotation = np.swapaxes(r0[low], -1, -2) @ r0[self.riders]
+        self.rider_offset = np.einsum("kji,kj->ki", r0[low], p0[self.riders] - p0[low])
 
-    correction = np.zeros(6 * n_c)
-    value, poses = evaluate(correction)
-    history, status, jacobian = [], "max_iterations", None
-    for _ in range(max_iter):
-        ratio = float(np.abs(value).max()) / scale
-        history.append(ratio)
-        if ratio <= tol:
-            status = "converged"
-            break
-        if jacobian is None:
-            jacobian = np.column_stack([(evaluate(correction + h * e)[0] - value) / h
-                                        for h, e in zip(step_size, np.eye(6 * n_c))])
-        delta = np.linalg.lstsq(jacobian, -value, rcond=None)[0]
-        for t in (1.0, 0.5, 0.25, 0.125, 0.0625):                 # backtracking on max |missing|
-            trial, trial_poses = evaluate(correction + t * delta)
-            if trial is not None and np.abs(trial).max() < np.abs(value).max():
-                break
+    @property
+    def n_unknowns(self) -> int:
+        """Posture components: 6 per movable structural body."""
+        return 6 * len(self.free)
+
+    def path(self, positions: np.ndarray, rotations: np.ndarray):
+        """Steps 0..n (S, B, 3), (S, B, 3, 3) from the final poses of ``free``; riders and ground follow."""
+        p, r = self.upright_positions.copy(), self.upright_rotations.copy()
+        p[self.free], r[self.free] = positions[self.free], rotations[self.free]
+        r[self.riders] = r[self.carriers] @ self.rider_rotation
+        p[self.riders] = p[self.carriers] + np.einsum("kij,kj->ki", r[self.carriers], self.rider_offset)
+        if self.n_steps == 1:
+            return np.stack([self.upright_positions, p]), np.stack([self.upright_rotations, r])
+        fractions = np.arange(1, self.n_steps) / self.n_steps
+        rot, pos = interpolate_column(self.upright_rotations, self.upright_positions, r, p, self.inferior, fractions)
+        return (np.concatenate([self.upright_positions[None], pos, p[None]]),
+                np.concatenate([self.upright_rotations[None], rot, r[None]]))
+
+    def parts(self, positions: np.ndarray, rotations: np.ndarray):
+        """``rest`` (E,) and ``strands`` (E, n_strands) of ``missing = rest - strands @ F`` (N, N mm).
+
+        E = 6 per free body, rows in ``free`` order, moments about each body's final node;
+        the riders' rows are added to their carriers' (moved about the carrier's node).
+        """
+        model, layout = self.model, self.model.lp.layout
+        steps_p, steps_r = self.path(positions, rotations)
+        geometry = model.geometry(steps_p[-1], steps_r[-1])
+        known = model.known_reactions(self.upright, model.structural(steps_p, steps_r), steps_p, steps_r)
+        s = model.settings
+        loads = model.lp.loads(geometry, s.dead_load_N, s.appliances)
+        lp, _, _ = model.lp.program(geometry, model.options(0.0), loads, np.nan_to_num(known))
+        n_strand, m_eq = layout.n_strands, layout.n_equilibrium_rows
+        fixed = lp.col_lower[:layout.n_columns].copy()
+        fixed[:n_strand] = 0.0                        # known reactions at their values, head/T1 at zero
+        rest = (lp.row_lower[:m_eq] - lp.matrix[:m_eq, :layout.n_columns] @ fixed).reshape(-1, 6)
+        strands = lp.matrix[:m_eq, :n_strand].toarray().reshape(-1, 6, n_strand)
+        arms = steps_p[-1, self.riders] - steps_p[-1, self.carriers]
+        return (self._fold(rest[..., None], arms)[..., 0].reshape(-1),
+                self._fold(strands, arms).reshape(-1, n_strand))
+
+    def _fold(self, rows: np.ndarray, arms: np.ndarray) -> np.ndarray:
+        """(M, 6, k) rows of all movable bodies -> (C, 6, k) of the free bodies, riders moved onto carriers."""
+        out = rows[self.row_of].copy()
+        rider = rows[self.rider_rows]                                       # (H, 6, k)
+        moment = rider[:, 3:] + np.cross(arms[:, :, None], rider[:, :3], axis=1)
+        np.add.at(out, self.carrier_slots, np.concatenate([rider[:, :3], moment], axis=1))
+        return out
+
+    def missing(self, positions, rotations, strand_force_N) -> np.ndarray:
+        """(E,) wrench every free body lacks with these strand forces (N, N mm)."""
+        rest, strands = self.parts(positions, rotations)
+        return rest - strands @ strand_force_N
+
+    def jacobian(self, positions, rotations, strand_force_N, step_mm: float) -> np.ndarray:
+        """(E, E) forward-difference derivative of :meth:`missing` by the posture (per mm; rotations on 20 mm)."""
+        base = self.missing(positions, rotations, strand_force_N)
+        n = self.n_unknowns
+        columns = [self.missing(*apply_step(positions, rotations, self.free, step_mm * unit), strand_force_N)
+                   for unit in np.eye(n)]            # 102 evaluations of the chain's equations
+        return (np.array(columns) - base).T / step_mm
+
+
+@dataclass(frozen=True)
+class StepWeights:
+    """Objective of one linearised step: deviation max (per mm), summed deviation (per mm),
+    strand cost (per weighted N), |F - F_k| (per N), linear residual (per N)."""
+
+    largest: float
+    spread: float
+    strand: float
+    force_change: float
+    penalty: float
+
+
+def step_program(rest, strands, jacobian, deviation, forces, radius_mm, weights: StepWeights,
+                 coupling, coupling_lower, coupling_upper, strand_weight) -> LinearProgram:
+    """The LP of one linearised step (SL1LP with a box trust region).
+
+    Columns: dx (E), F (S), t (1), e (E) >= |deviation + dx|, z+ z- (E) residual left, g (S) >= |F - F_k|.
+    Rows: equilibrium ``J dx - A F + z+ - z- = -rest`` (moment rows on the 15 mm arm), couplings
+    of the strands, ``e >= +-(deviation + dx)``, ``t >= e``, ``g >= +-(F - F_k)``.
+    """
+    n, s = jacobian.shape[0], strands.shape[1]
+    scale = sp.diags(np.tile(ROW_SCALE, n // 6))
+    eye, eye_s = sp.identity(n, format="csr"), sp.identity(s, format="csr")
+
+    def zero(rows, cols):
+        return sp.csr_matrix((rows, cols))
+
+    blocks = [
+        [scale @ sp.csr_matrix(jacobian), scale @ sp.csr_matrix(-strands), zero(n, 1), zero(n, n), eye, -eye, zero(n, s)],
+        [zero(coupling.shape[0], n), sp.csr_matrix(coupling), zero(coupling.shape[0], 1 + 3 * n + s)],
+        [eye, zero(n, s + 1), -eye, zero(n, 2 * n + s)],
+        [-eye, zero(n, s + 1), -eye, zero(n, 2 * n + s)],
+        [zero(n, n + s), sp.csr_matrix(-np.ones((n, 1))), eye, zero(n, 2 * n + s)],
+        [zero(s, n), -eye_s, zero(s, 1 + 3 * n), eye_s],
+        [zero(s, n), eye_s, zero(s, 1 + 3 * n), eye_s]]
+    matrix = sp.vstack([sp.hstack(row) for row in blocks], format="csc")
+    target = -np.tile(ROW_SCALE, n // 6) * rest
+    row_lower = np.concatenate([target, coupling_lower, np.full(3 * n, -INF), -forces, forces])
+    row_upper = np.concatenate([target, coupling_upper, -deviation, deviation, np.zeros(n), np.full(2 * s, INF)])
+    col_lower = np.concatenate([np.full(n, -radius_mm), np.zeros(s + 1 + 3 * n + s)])
+    col_upper = np.concatenate([np.full(n, radius_mm), np.full(s + 1 + 3 * n + s, INF)])
+    cost = np.concatenate([np.zeros(n), weights.strand * strand_weight, [weights.largest], np.full(n, weights.spread),
+                           np.full(2 * n, weights.penalty), np.full(s, weights.force_change)])
+    return LinearProgram(matrix, row_lower, row_upper, col_lower, col_upper, cost)
+
+
+class _Stepper:
+    """Evaluation, linearisation and one LP step of a :class:`ConsistencyProblem` towards a target."""
+
+    def __init__(self, problem: ConsistencyProblem, target_positions, target_rotations, options: ConsistencyOptions):
+        self.problem, self.options = problem, options
+        self.target = (target_positions[problem.free], target_rotations[problem.free])
+        layout = problem.model.lp.layout
+        self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
+        self.strand_weight = layout.strand_weight
+        self.solver = HighsSolver(warm_start=False)
+        self.target_weights = StepWeights(1.0, options.spread_weight, options.strand_cost, 0.0,
+                                          options.residual_penalty)
+        self.polish_weights = StepWeights(0.0, 1.0, 0.0, options.polish_force_weight, options.residual_penalty)
+
+    def deviation(self, positions, rotations) -> np.ndarray:
+        """(E,) deviation of the free bodies from the target (mm; rotations on 20 mm)."""
+        free = self.problem.free
+        return pose_deviation(positions[free], rotations[free], *self.target).reshape(-1)
+
+    def merit(self, positions, rotations, forces):
+        """Phase-"target" merit and the missing wrench: max|dev| + spread + strand cost + penalty |residual|."""
+        missing = self.problem.missing(positions, rotations, forces)
+        dev = np.abs(self.deviation(positions, rotations))
+        w = self.target_weights
+        value = (w.largest * dev.max() + w.spread * dev.sum() + w.strand * self.strand_weight @ forces
+                 + w.penalty * np.abs(np.tile(ROW_SCALE, len(missing) // 6) * missing).sum())
+        return value, missing
+
+    def solve(self, positions, rotations, forces, radius_mm, polish: bool):
+        """One linearised LP at (positions, forces): (status, dx, F, objective)."""
+        problem = self.problem
+        rest, strands = problem.parts(positions, rotations)
+        jac = problem.jacobian(positions, rotations, forces, self.options.fd_step_mm)
+        deviation = np.zeros(problem.n_unknowns) if polish else self.deviation(positions, rotations)
+        weights = self.polish_weights if polish else self.target_weights
+        lp = step_program(rest, strands, jac, deviation, forces, radius_mm, weights, *self.coupling,
+                          self.strand_weight)
+        solution = self.solver.solve(lp)
+        n, s = problem.n_unknowns, len(forces)
+        if not solution.optimal:
+            return solution.status, None, None, np.nan
+        return solution.status, solution.x[:n], solution.x[n:n + s], solution.objective
+
+
+def _target_phase(stepper: _Stepper, positions, rotations, forces, scale: float, history: list):
+    """Trust-region SLP towards the target until the residual is small and the deviation settled."""
+    options = stepper.options
+    radius, settled = options.radius_mm, np.inf
+    merit, missing = stepper.merit(positions, rotations, forces)
+    for _ in range(options.max_iterations):
+        residual = np.abs(missing).max() / scale
+        deviation = np.abs(stepper.deviation(positions, rotations)).max()
+        if residual <= options.switch_residual and abs(settled - deviation) <= options.settle_mm:
+            return positions, rotations, forces, "settled"
+        status, step, new_forces, objective = stepper.solve(positions, rotations, forces, radius, polish=False)
+        if step is None:
+            return positions, rotations, forces, f"lp_failed: {status}"
+        trial = apply_step(positions, rotations, stepper.problem.free, step)
+        trial_merit, trial_missing = stepper.merit(*trial, new_forces)
+        predicted = merit - objective
+        ratio = (merit - trial_merit) / predicted if predicted > 0 else -1.0
+        accepted = ratio > 0.1
+        history.append(Iteration("target", float(residual), float(deviation), float(radius), float(np.abs(step).max()),
+                                 bool(accepted)))
+        if accepted:
+            settled = deviation
+            positions, rotations = trial
+            forces, merit, missing = new_forces, trial_merit, trial_missing
+            if ratio > 0.75 and np.abs(step).max() > 0.99 * radius:
+                radius *= 2.0
         else:
-            status = "stalled"
+            radius = np.abs(step).max() / 4.0
+    return positions, rotations, forces, "max_iterations"
+
+
+def _polish_phase(stepper: _Stepper, positions, rotations, forces, scale: float, history: list):
+    """Minimum-change Newton steps (LP) until the residual is at ``tol`` or stops falling."""
+    options, problem = stepper.options, stepper.problem
+    missing = problem.missing(positions, rotations, forces)
+    for _ in range(options.polish_iterations):
+        residual = np.abs(missing).max() / scale
+        if residual <= options.tol:
             break
-        step = t * delta
-        jacobian = jacobian + np.outer(trial - value - jacobian @ step, step) / (step @ step)   # Broyden
-        correction, value, poses = correction + step, trial, trial_poses
-    positions, rotations = poses
-    result = model.run(positions, rotations, tables=False)
-    return ConsistentPosture(positions, rotations, tuple(history), result, status)
+        status, step, new_forces, _ = stepper.solve(positions, rotations, forces, options.radius_mm, polish=True)
+        if step is None:
+            return positions, rotations, forces, f"lp_failed: {status}"
+        trial = apply_step(positions, rotations, problem.free, step)
+        trial_missing = problem.missing(*trial, new_forces)
+        accepted = np.abs(trial_missing).max() < np.abs(missing).max()
+        deviation = np.abs(stepper.deviation(positions, rotations)).max()
+        history.append(Iteration("polish", float(residual), float(deviation), options.radius_mm, float(np.abs(step).max()),
+                                 bool(accepted)))
+        if not accepted:
+            break                                      # the round-off floor
+        positions, rotations = trial
+        forces, missing = new_forces, trial_missing
+    return positions, rotations, forces, "converged" if np.abs(missing).max() / scale <= options.tol else "max_iterations"
+
+
+def make_consistent(model: CompleteModel, target_positions: np.ndarray, target_rotations: np.ndarray,
+                    options: ConsistencyOptions = ConsistencyOptions()) -> ConsistentPosture:
+    """A posture close to a target for which the deformed LP closes without slack (exact geometry).
+
+    Parameters
+    ----------
+    model : the complete model; its settings (criterion, weights, loads) fix the upright LP,
+        so the posture is self-consistent for these settings only (thesis 10.3 (c))
+    target_positions : (B, 3) mm; target_rotations : (B, 3, 3): the target final posture,
+        bodies.csv order; ground bodies stay upright and the head rides on T1 as upright
+    options : :class:`ConsistencyOptions` (``n_steps``: increments of the path)
+
+    Returns
+    -------
+    ConsistentPosture (steps 0..n; status 'converged' when the largest missing wrench is at most
+    ``tol`` times the largest load)
+    """
+    target_positions = np.asarray(target_positions, float)
+    target_rotations = np.asarray(target_rotations, float)
+    n_bodies = len(model.body_names)
+    if target_positions.shape != (n_bodies, 3) or target_rotations.shape != (n_bodies, 3, 3):
+        raise ValueError(f"target posture: expected ({n_bodies}, 3) positions and ({n_bodies}, 3, 3) rotations, "
+                         f"found {target_positions.shape} and {target_rotations.shape}")
+    problem = ConsistencyProblem(model, options.n_steps)
+    stepper = _Stepper(problem, target_positions, target_rotations, options)
+    start = model.run(*problem.path(target_positions, target_rotations), tables=False)
+    scale = max(start.largest_load_N, 1e-300)
+    history: list[Iteration] = []
+    pose = _target_phase(stepper, target_positions, target_rotations, start.deformed.strand_force_N, scale, history)
+    if not pose[3].startswith("lp_failed"):
+        pose = _polish_phase(stepper, *pose[:3], scale, history)
+    positions, rotations, forces, status = pose
+    residual = float(np.abs(problem.missing(positions, rotations, forces)).max() / scale)
+    steps_p, steps_r = problem.path(positions, rotations)
+    result = model.run(steps_p, steps_r, tables=False)
+    message = status.partition(": ")[2]
+    return ConsistentPosture(steps_p, steps_r, forces, status.partition(":")[0], residual, tuple(history), result,
+                             message)
+
+
+def deviation_summary(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray,
+                      target_positions: np.ndarray, target_rotations: np.ndarray) -> dict[str, float]:
+    """How far a final posture (B, ...) is from its target: largest primary-node shift (mm), body
+    rotation (deg), landmark shift (mm) and change of a level's relative rotation (deg)."""
+    turn = matrix_to_rotvec(rotations @ np.swapaxes(target_rotations, -1, -2))
+    points = model.geometry(positions, rotations).landmark_position
+    target_points = model.geometry(target_positions, target_rotations).landmark_position
+    sup = model.chain_index[model.structure.superior]
+    inf = model.chain_index[model.structure.inferior]
+
+    def relative(r):
+        return np.swapaxes(r[inf], -1, -2) @ r[sup]
+
+    level = matrix_to_rotvec(relative(rotations) @ np.swapaxes(relative(target_rotations), -1, -2))
+    return {"node_mm": float(np.linalg.norm(positions - target_positions, axis=-1).max()),
+            "rotation_deg": float(np.degrees(np.linalg.norm(turn, axis=-1).max())),
+            "landmark_mm": float(np.linalg.norm(points - target_points, axis=-1).max()),
+            "level_rotation_deg": float(np.degrees(np.linalg.norm(level, axis=-1).max()))}
