@@ -26,13 +26,12 @@ def run(folder, **kw):
     return collect(folder)
 
 
-def test_results_identical_serial_processes_and_dask(tmp_path):
+def test_results_identical_serial_and_processes(tmp_path):
+    # the Dask LocalCluster is tested once, with the real trials (test_study_trials.py)
     serial = run(tmp_path / "a")
     pool = run(tmp_path / "b", workers=2)
-    dask = run(tmp_path / "c", workers=2, dask_local=True)
     assert len(serial) == 120 and serial["trial"].tolist()[:3] == [0, 1, 2]
     pd.testing.assert_frame_equal(serial, pool)
-    pd.testing.assert_frame_equal(serial, dask)
 
 
 def test_killed_study_resumes_with_every_trial_once(tmp_path):
