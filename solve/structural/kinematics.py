@@ -21,26 +21,11 @@ from __future__ import annotations
 
 import numpy as np
 
+# One SO(3) exponential and cross-product matrix for the project (geometry.rotations; Rodrigues).
+from geometry.rotations import rotvec_to_matrix as exp_rotation  # noqa: F401  (re-exported)
+from geometry.rotations import skew
+
 _SMALL_ANGLE_RAD = 1e-4
-
-
-def skew(vectors: np.ndarray) -> np.ndarray:
-    """Cross-product matrices.
-
-    Parameters
-    ----------
-    vectors : (..., 3) ndarray
-
-    Returns
-    -------
-    (..., 3, 3) ndarray ``S`` with ``S @ w == np.cross(vectors, w)``.
-    """
-    v = np.asarray(vectors, dtype=float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -69,23 +54,6 @@ def _angle_coefficients(angle: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.n
     b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(ts)) / ts**2)
     c = np.where(small, 1.0 / 6.0 - t2 / 120.0, (ts - np.sin(ts)) / ts**3)
     return a, b, c
-
-
-def exp_rotation(rotvec: np.ndarray) -> np.ndarray:
-    """Rotation matrices from rotation vectors (Rodrigues).
-
-    Parameters
-    ----------
-    rotvec : (..., 3) ndarray, rad (axis times angle)
-
-    Returns
-    -------
-    (..., 3, 3) ndarray
-    """
-    w = np.asarray(rotvec, dtype=float)
-    a, b, _ = _angle_coefficients(np.linalg.norm(w, axis=-1))
-    k = skew(w)
-    return np.eye(3) + a[..., None, None] * k + b[..., None, None] * (k @ k)
 
 
 def log_rotation(rotations: np.ndarray) -> np.ndarray:
