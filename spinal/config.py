@@ -9,11 +9,11 @@ file's folder.
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
 from spinal.errors import InputError
+from spinal.tables import read_toml
 
 CRITERIA = ("linear", "minmax", "quadratic")
 PARALLAX_ACTIONS = ("warn", "fail")
@@ -136,12 +136,7 @@ def _section(path: Path, name: str, table, cls):
 def load_config(path: str | Path) -> RunConfig:
     """Read and validate a run configuration; raises :class:`InputError` naming the key."""
     path = Path(path).resolve()
-    if not path.is_file():
-        raise InputError(path, "file not found")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, f"not valid TOML ({exc})") from None
+    doc = read_toml(path)
     for name in doc:
         if name not in SECTIONS:
             raise InputError(path, "unknown section", key=name, expected="one of " + ", ".join(SECTIONS))

@@ -11,7 +11,6 @@ J, L behind them, with L equal to the endplate distance).
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -20,7 +19,7 @@ import pandas as pd
 
 from solve.disc_constants import thick_beam_properties
 from spinal.errors import InputError
-from spinal.tables import Column, read_table, row_error
+from spinal.tables import Column, read_table, read_toml, row_error
 
 GROUND = ("sacrum", "pelvis")
 MUSCLE_GROUPS = ("multifidus", "semispinalis", "spinalis", "longissimus", "iliocostalis_thoracis",
@@ -83,12 +82,7 @@ class Subject:
 # --------------------------------------------------------------------------- descriptor
 def read_descriptor(path: Path) -> dict:
     """Parse and check subject.toml; returns the whole document."""
-    if not path.is_file():
-        raise InputError(path, "file not found (a subject folder holds subject.toml)")
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(path, f"not valid TOML ({exc})") from None
+    doc = read_toml(path, "a subject folder holds subject.toml")
     for section in doc:
         if section not in ("subject", "files", "sources"):
             raise InputError(path, "unknown section", key=section, expected="subject, files, sources")

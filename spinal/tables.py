@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import math
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence
@@ -164,3 +165,14 @@ def row_error(frame: pd.DataFrame, index: int, column: str, message: str, *, exp
     return InputError(frame.attrs.get("path"), message, row=index + 1,
                       line=None if lines is None else lines[index], column=column,
                       expected=expected, found=found)
+
+
+def read_toml(path: str | Path, what: str = "") -> dict:
+    """Parse a TOML file; a missing file or a syntax error is one InputError line naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "file not found" + (f" ({what})" if what else ""))
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(path, f"not valid TOML ({exc})") from None
