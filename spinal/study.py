@@ -486,7 +486,8 @@ def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tole
 
     fig, ax = plt.subplots(figsize=(6, 4))
     f = summary["feasible_fraction"].to_numpy()
-    ax.errorbar(s, f, yerr=[f - summary["feasible_low"], summary["feasible_high"] - f], marker="o", capsize=3)
+    bars = np.clip([f - summary["feasible_low"], summary["feasible_high"] - f], 0.0, None)   # rounding at 0, 1
+    ax.errorbar(s, f, yerr=bars, marker="o", capsize=3)
     ax.axhline(0.5, color="grey", lw=0.8, ls="--")
     ax.set(xscale="log", ylim=(-0.05, 1.05), xlabel="sigma (mm)", ylabel="feasible fraction (95 % Wilson)",
            title="deformed-posture LP closes (largest slack under tolerance)")
@@ -563,6 +564,29 @@ def answer_lines(summary: pd.DataFrame, info: dict) -> list[str]:
     return lines
 
 
+def slack_per_mm(summary: pd.DataFrame) -> float:
+    """Median largest force slack per mm of sigma (N/mm), fitted through the origin over the sigmas
+    where the slack is at least 10 times the truth's (so that it is the noise's slack)."""
+    s, slack = summary["sigma_mm"].to_numpy(), summary["largest_slack_force_N_q50"].to_numpy()
+    use = np.isfinite(slack) & (s <= 1.0)
+    return float(np.sum(s[use] * slack[use]) / np.sum(s[use] ** 2)) if use.any() else math.nan
+
+
+def why_lines(summary: pd.DataFrame, info: dict) -> list[str]:
+    """Why the answer is what it is: the slack and the applied-force error grow linearly with sigma."""
+    slope = slack_per_mm(summary)
+    tol_n = info["tolerance"] * info["force_scale_N"]
+    force = info["prediction"]["applied_force_rms_per_mm"]
+    return ["## Why", "",
+            f"- The structural analysis turns pose errors into applied-force errors through the disc and ligament "
+            f"stiffnesses: {force:.4g} N RMS per mm of sigma (linearised; the Monte Carlo values below agree while "
+            f"the fits are linear). The deformed LP must balance these forces with muscles, so its slack grows in "
+            f"proportion: median largest slack about {slope:.4g} N per mm of sigma (fit over sigma <= 1 mm).",
+            f"- For the median trial to close within {tol_n:.3g} N the geometry would need sigma of about "
+            f"{tol_n / slope:.2g} mm; at 0.1 mm the median largest slack is about {0.1 * slope:.3g} N, "
+            f"{0.1 * slope / info['force_scale_N']:.3g} times the largest external load on a body."]
+
+
 def report_markdown(summary: pd.DataFrame, info: dict) -> str:
     """report.md: set-up, the answer, the per-sigma table, the linearised prediction, notes."""
     tol = info["tolerance"]
@@ -587,6 +611,7 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
              f"{tol * info['force_scale_N']:.3g} N and {tol * info['moment_scale_Nmm']:.3g} N mm. Percentages are "
              "of these scales (largest) and of the sum over bodies of the equilibrant (total).", "",
              "## Answer", ""] + answer_lines(summary, info) + [""]
+    lines += why_lines(summary, info) + [""]
     lines += ["## Per sigma", "",
               "| sigma mm | feasible | fraction [95 %] | largest slack N (5/50/95 %) | largest slack N mm (50 %) "
               "| applied-force RMS error N: MC / linear | landmark RMS mm | rotation RMS deg |",
