@@ -19,10 +19,10 @@ linearises at (x_k, F_k): ``missing_k + J_k dx - A_k (F - F_k) = 0``, with ``J_k
 finite-difference derivative of the missing wrench with respect to the posture at fixed F_k,
 and solves one LP over both the posture change dx (trust region |dx| <= radius) and the forces F.
 
-1. Phase "target": minimise the largest deviation from the target pose (mm; rotations on a
-   20 mm arm) + 1e-2 x the summed deviation + 1e-5 x the chain's strand cost sum(w F),
-   the linearised residual elastic (penalty 1e3 per N); steps accepted on the ratio of actual
-   to predicted reduction of that merit function.
+1. Phase "target": minimise the largest displacement of a landmark (secondary node of a moving
+   body, any axis, mm) from its target position + 1e-2 x their mean + 1e-5 x the chain's strand
+   cost sum(w F), the linearised residual elastic (penalty 1e3 per N, moment rows on the 15 mm
+   arm); steps accepted on the ratio of actual to predicted reduction of that merit function.
 2. Phase "polish": once the residual is below 1e-3 of the largest load and the deviation has
    settled, minimise sum |dx| + 1e-3 sum |F - F_k| subject to the linearised equations (a
    minimum-change Newton step) until the residual is at round-off (1e-10 of the largest load).
@@ -30,8 +30,8 @@ and solves one LP over both the posture change dx (trust region |dx| <= radius) 
 Why this formulation (docs/consistent.md): holding F fixed and correcting the load (the
 first attempt) inverts ``I - K_geo K^-1``, which is nearly singular because the passive
 column under the carried compressive pre-load is close to buckling; here the muscles take
-the directions the structure cannot, and the posture is adjusted where the structure is stiff,
-where a hundredth of a millimetre is enough. The strand-cost term keeps the solution away from
+the directions the structure cannot, and the posture is adjusted where the structure is stiff
+(landmarks move by 0.05 mm for the 2 deg sample flexion, 1.3 mm for the 75 deg one). The strand-cost term keeps the solution away from
 the edge of the muscles' feasible set, so that the chain's own LP at the truth (minimum strand
 cost, slack weight 1000) has dual prices below the slack weight and needs no slack.
 
@@ -53,7 +53,7 @@ from solve.chain import GROUND_KINDS, ChainResult, CompleteModel
 from solve.lp.assemble import MOMENT_ARM_MM
 from solve.lp.highs import INF, HighsSolver, LinearProgram
 
-ROTATION_ARM_MM = 20.0      # a rotation counts as its arc on 20 mm (about a vertebra's half-size)
+ROTATION_ARM_MM = 20.0      # posture unknowns: rotations scaled to their arc on 20 mm (trust radius, FD step)
 ROW_SCALE = np.array([1.0, 1.0, 1.0, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM])
 
 
@@ -63,10 +63,10 @@ class ConsistencyOptions:
 
     n_steps : increments from upright to final (the path is the column interpolation)
     tol : final largest |missing| (N, or N mm on the 15 mm arm) relative to the largest load
-    switch_residual : phase "target" ends below this relative residual once the deviation
-        changes by less than ``settle_mm`` per iteration
+    switch_residual : phase "target" ends below this relative residual once the largest landmark
+        deviation changes by less than ``settle_mm`` per iteration
     spread_weight, strand_cost, residual_penalty : objective weights of phase "target" (per mm
-        of summed deviation, per weighted N of strand force sum(w F), per N of linear residual)
+        of mean landmark deviation, per weighted N of strand force sum(w F), per N of linear residual)
     polish_force_weight : weight of sum |F - F_k| (per N) against sum |dx| (per mm) when polishing
     radius_mm : initial trust radius on every posture component (mm; rotations on 20 mm)
     fd_step_mm : finite-difference step of the posture Jacobian (mm; rotations on 20 mm)
@@ -96,7 +96,7 @@ class ConsistencyOptions:
 
 @dataclass(frozen=True)
 class Iteration:
-    """One trial step: phase ('target' or 'polish'), relative residual before it, largest
+    """One trial step: phase ('target' or 'polish'), relative residual before it, largest landmark
     deviation from the target (mm) before it, trust radius (mm), largest |dx| (mm), accepted."""
 
     phase: str
@@ -147,13 +147,6 @@ def apply_step(positions: np.ndarray, rotations: np.ndarray, bodies: np.ndarray,
     return p, r
 
 
-def pose_deviation(positions: np.ndarray, rotations: np.ndarray, target_positions: np.ndarray,
-                   target_rotations: np.ndarray) -> np.ndarray:
-    """(..., 6) translation (mm) and rotation vector on 20 mm (mm) of each pose from its target."""
-    turn = rotations @ np.swapaxes(target_rotations, -1, -2)
-    return np.concatenate([positions - target_positions, ROTATION_ARM_MM * matrix_to_rotvec(turn)], axis=-1)
-
-
 class ConsistencyProblem:
     """The deformed LP's equations as functions of the final poses of the structure's movable bodies.
 
@@ -200,6 +193,8 @@ class ConsistencyProblem:
             return np.stack([self.upright_positions, p]), np.stack([self.upright_rotations, r])
         fractions = np.arange(1, self.n_steps) / self.n_steps
         rot, pos = interpolate_column(self.upright_rotations, self.upright_positions, r, p, self.inferior, fractions)
+        ground = self.inferior < 0
+        rot[:, ground], pos[:, ground] = self.upright_rotations[ground], self.upright_positions[ground]   # exactly
         return (np.concatenate([self.upright_positions[None], pos, p[None]]),
                 np.concatenate([self.upright_rotations[None], rot, r[None]]))
 
@@ -249,8 +244,8 @@ class ConsistencyProblem:
 
 @dataclass(frozen=True)
 class StepWeights:
-    """Objective of one linearised step: deviation max (per mm), summed deviation (per mm),
-    strand cost (per weighted N), |F - F_k| (per N), linear residual (per N)."""
+    """Objective of one linearised step: largest deviation (per mm), each deviation component
+    (per mm), strand cost (per weighted N), |F - F_k| (per N), linear residual (per N)."""
 
     largest: float
     spread: float
@@ -259,58 +254,92 @@ class StepWeights:
     penalty: float
 
 
-def step_program(rest, strands, jacobian, deviation, forces, radius_mm, weights: StepWeights,
+def step_program(rest, strands, jacobian, deviation, deviation_map, forces, radius_mm, weights: StepWeights,
                  coupling, coupling_lower, coupling_upper, strand_weight) -> LinearProgram:
     """The LP of one linearised step (SL1LP with a box trust region).
 
-    Columns: dx (E), F (S), t (1), e (E) >= |deviation + dx|, z+ z- (E) residual left, g (S) >= |F - F_k|.
+    Columns: dx (E), F (S), t (1), e (D) >= |deviation + G dx|, z+ z- (E) residual left,
+    g (S) >= |F - F_k|, with G = ``deviation_map`` (D, E).
     Rows: equilibrium ``J dx - A F + z+ - z- = -rest`` (moment rows on the 15 mm arm), couplings
-    of the strands, ``e >= +-(deviation + dx)``, ``t >= e``, ``g >= +-(F - F_k)``.
+    of the strands, ``e >= +-(deviation + G dx)``, ``t >= e``, ``g >= +-(F - F_k)``.
     """
-    n, s = jacobian.shape[0], strands.shape[1]
+    n, s, d = jacobian.shape[0], strands.shape[1], len(deviation)
     scale = sp.diags(np.tile(ROW_SCALE, n // 6))
-    eye, eye_s = sp.identity(n, format="csr"), sp.identity(s, format="csr")
+    g_map, eye, eye_d, eye_s = sp.csr_matrix(deviation_map), sp.identity(n), sp.identity(d), sp.identity(s)
 
     def zero(rows, cols):
         return sp.csr_matrix((rows, cols))
 
+    k = coupling.shape[0]
     blocks = [
-        [scale @ sp.csr_matrix(jacobian), scale @ sp.csr_matrix(-strands), zero(n, 1), zero(n, n), eye, -eye, zero(n, s)],
-        [zero(coupling.shape[0], n), sp.csr_matrix(coupling), zero(coupling.shape[0], 1 + 3 * n + s)],
-        [eye, zero(n, s + 1), -eye, zero(n, 2 * n + s)],
-        [-eye, zero(n, s + 1), -eye, zero(n, 2 * n + s)],
-        [zero(n, n + s), sp.csr_matrix(-np.ones((n, 1))), eye, zero(n, 2 * n + s)],
-        [zero(s, n), -eye_s, zero(s, 1 + 3 * n), eye_s],
-        [zero(s, n), eye_s, zero(s, 1 + 3 * n), eye_s]]
+        [scale @ sp.csr_matrix(jacobian), scale @ sp.csr_matrix(-strands), zero(n, 1 + d), eye, -eye, zero(n, s)],
+        [zero(k, n), sp.csr_matrix(coupling), zero(k, 1 + d + 2 * n + s)],
+        [g_map, zero(d, s + 1), -eye_d, zero(d, 2 * n + s)],
+        [-g_map, zero(d, s + 1), -eye_d, zero(d, 2 * n + s)],
+        [zero(d, n + s), sp.csr_matrix(-np.ones((d, 1))), eye_d, zero(d, 2 * n + s)],
+        [zero(s, n), -eye_s, zero(s, 1 + d + 2 * n), eye_s],
+        [zero(s, n), eye_s, zero(s, 1 + d + 2 * n), eye_s]]
     matrix = sp.vstack([sp.hstack(row) for row in blocks], format="csc")
     target = -np.tile(ROW_SCALE, n // 6) * rest
-    row_lower = np.concatenate([target, coupling_lower, np.full(3 * n, -INF), -forces, forces])
-    row_upper = np.concatenate([target, coupling_upper, -deviation, deviation, np.zeros(n), np.full(2 * s, INF)])
-    col_lower = np.concatenate([np.full(n, -radius_mm), np.zeros(s + 1 + 3 * n + s)])
-    col_upper = np.concatenate([np.full(n, radius_mm), np.full(s + 1 + 3 * n + s, INF)])
-    cost = np.concatenate([np.zeros(n), weights.strand * strand_weight, [weights.largest], np.full(n, weights.spread),
+    row_lower = np.concatenate([target, coupling_lower, np.full(3 * d, -INF), -forces, forces])
+    row_upper = np.concatenate([target, coupling_upper, -deviation, deviation, np.zeros(d), np.full(2 * s, INF)])
+    col_lower = np.concatenate([np.full(n, -radius_mm), np.zeros(s + 1 + d + 2 * n + s)])
+    col_upper = np.concatenate([np.full(n, radius_mm), np.full(s + 1 + d + 2 * n + s, INF)])
+    cost = np.concatenate([np.zeros(n), weights.strand * strand_weight, [weights.largest], np.full(d, weights.spread),
                            np.full(2 * n, weights.penalty), np.full(s, weights.force_change)])
     return LinearProgram(matrix, row_lower, row_upper, col_lower, col_upper, cost)
 
 
+def landmark_map(arms: np.ndarray, slots: np.ndarray, n_bodies: int) -> sp.csr_matrix:
+    """(3 N, 6 C) linear map of posture steps to landmark displacements: ``du = dt - [r]x dtheta``.
+
+    arms : (N, 3) landmark minus its driving body's node, world, mm; slots : (N,) driving body
+    (position in ``free``); rotation components are on the 20 mm arm.
+    """
+    n = len(slots)
+    block = np.zeros((n, 3, 6))
+    block[:, :, :3] = np.eye(3)
+    skew = np.zeros((n, 3, 3))
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -arms[:, 2], arms[:, 1], -arms[:, 0]
+    skew -= np.swapaxes(skew, 1, 2)
+    block[:, :, 3:] = -skew / ROTATION_ARM_MM
+    rows = np.broadcast_to(np.arange(3 * n).reshape(n, 3, 1), block.shape)
+    cols = np.broadcast_to((6 * slots)[:, None, None] + np.arange(6), block.shape)
+    return sp.csr_matrix((block.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 6 * n_bodies))
+
+
 class _Stepper:
-    """Evaluation, linearisation and one LP step of a :class:`ConsistencyProblem` towards a target."""
+    """Evaluation, linearisation and one LP step of a :class:`ConsistencyProblem` towards a target.
+
+    The distance from the target is that of the landmarks (secondary nodes) of the moving bodies,
+    componentwise in mm: what the films show, in the units of the thesis's +-0.1 mm criterion.
+    """
 
     def __init__(self, problem: ConsistencyProblem, target_positions, target_rotations, options: ConsistencyOptions):
         self.problem, self.options = problem, options
-        self.target = (target_positions[problem.free], target_rotations[problem.free])
-        layout = problem.model.lp.layout
+        model, layout = problem.model, problem.model.lp.layout
+        free = list(problem.free)
+        driver = dict(zip(problem.riders, problem.carriers)) | {b: b for b in free}
+        body = model.landmark_body
+        self.landmarks = np.flatnonzero([b in driver for b in body])
+        self.driver = np.array([driver[b] for b in body[self.landmarks]])
+        self.slots = np.array([free.index(b) for b in self.driver])
+        self.target_points = self.points(target_positions, target_rotations)
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
         self.solver = HighsSolver(warm_start=False)
-        self.target_weights = StepWeights(1.0, options.spread_weight, options.strand_cost, 0.0,
-                                          options.residual_penalty)
+        spread = options.spread_weight / (3 * len(self.landmarks))
+        self.target_weights = StepWeights(1.0, spread, options.strand_cost, 0.0, options.residual_penalty)
         self.polish_weights = StepWeights(0.0, 1.0, 0.0, options.polish_force_weight, options.residual_penalty)
 
+    def points(self, positions, rotations) -> np.ndarray:
+        """(N, 3) world positions of the landmarks of the moving bodies in the final posture."""
+        steps_p, steps_r = self.problem.path(positions, rotations)
+        return self.problem.model.geometry(steps_p[-1], steps_r[-1]).landmark_position[self.landmarks]
+
     def deviation(self, positions, rotations) -> np.ndarray:
-        """(E,) deviation of the free bodies from the target (mm; rotations on 20 mm)."""
-        free = self.problem.free
-        return pose_deviation(positions[free], rotations[free], *self.target).reshape(-1)
+        """(3 N,) landmark displacements from the target, mm."""
+        return (self.points(positions, rotations) - self.target_points).reshape(-1)
 
     def merit(self, positions, rotations, forces):
         """Phase-"target" merit and the missing wrench: max|dev| + spread + strand cost + penalty |residual|."""
@@ -326,15 +355,20 @@ class _Stepper:
         problem = self.problem
         rest, strands = problem.parts(positions, rotations)
         jac = problem.jacobian(positions, rotations, forces, self.options.fd_step_mm)
-        deviation = np.zeros(problem.n_unknowns) if polish else self.deviation(positions, rotations)
-        weights = self.polish_weights if polish else self.target_weights
-        lp = step_program(rest, strands, jac, deviation, forces, radius_mm, weights, *self.coupling,
+        n = problem.n_unknowns
+        if polish:                                   # e >= |dx|: the smallest change that closes
+            deviation, mapping, weights = np.zeros(n), sp.identity(n, format="csr"), self.polish_weights
+        else:
+            points = self.points(positions, rotations)
+            arms = points - problem.path(positions, rotations)[0][-1][self.driver]
+            deviation, weights = (points - self.target_points).reshape(-1), self.target_weights
+            mapping = landmark_map(arms, self.slots, len(problem.free))
+        lp = step_program(rest, strands, jac, deviation, mapping, forces, radius_mm, weights, *self.coupling,
                           self.strand_weight)
         solution = self.solver.solve(lp)
-        n, s = problem.n_unknowns, len(forces)
         if not solution.optimal:
             return solution.status, None, None, np.nan
-        return solution.status, solution.x[:n], solution.x[n:n + s], solution.objective
+        return solution.status, solution.x[:n], solution.x[n:n + len(forces)], solution.objective
 
 
 def _target_phase(stepper: _Stepper, positions, rotations, forces, scale: float, history: list):
@@ -415,6 +449,7 @@ def make_consistent(model: CompleteModel, target_positions: np.ndarray, target_r
     if target_positions.shape != (n_bodies, 3) or target_rotations.shape != (n_bodies, 3, 3):
         raise ValueError(f"target posture: expected ({n_bodies}, 3) positions and ({n_bodies}, 3, 3) rotations, "
                          f"found {target_positions.shape} and {target_rotations.shape}")
+    model.lp.solver.reset()              # the same answer whatever the model solved before (no warm basis)
     problem = ConsistencyProblem(model, options.n_steps)
     stepper = _Stepper(problem, target_positions, target_rotations, options)
     start = model.run(*problem.path(target_positions, target_rotations), tables=False)

@@ -1,0 +1,136 @@
+"""The self-consistent sample postures (issue 7, item 7): the stored truth closes the complete model.
+
+Acceptance: with exact geometry (the stored truth) the deformed-posture LP of each
+self-consistent sample needs no slack (largest slack below 1e-6 of the largest load).
+"""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from geometry.increments import interpolate_column
+from solve.chain import ChainSettings, CompleteModel
+from solve.consistent import ConsistencyProblem, deviation_summary
+from spinal.config import load_config
+from spinal.subject import load_subject
+
+ROOT = Path(__file__).resolve().parents[2]
+SAMPLE = ROOT / "sample_data" / "boy11"
+sys.path.insert(0, str(ROOT / "sample_data"))
+import make_consistent  # noqa: E402
+
+CASES = {case.label: case for case in make_consistent.CASES}
+TOLERANCE = 1e-6                        # largest slack / largest load (issue 7 acceptance)
+
+
+@pytest.fixture(scope="module")
+def subject():
+    return load_subject(SAMPLE)
+
+
+@pytest.fixture(scope="module")
+def model(subject):
+    return CompleteModel.from_subject(subject)
+
+
+def truth(subject, label):
+    return make_consistent.stored_poses(SAMPLE / "postures" / CASES[label].file, subject.bodies)
+
+
+@pytest.mark.parametrize("label", ["small", "step3"])
+def test_stored_truth_closes_without_slack(subject, label):
+    positions, rotations = truth(subject, label)
+    result = CompleteModel.from_subject(subject).run(positions, rotations, tables=False)   # a fresh model
+    assert result.upright.status == "optimal" and result.deformed.status == "optimal"
+    assert result.largest_slack < TOLERANCE * result.largest_load_N
+    assert result.deformed.max_residual < 1e-6                     # and the LP's own rows hold
+
+
+@pytest.mark.parametrize("label, least_slack_N", [("small", 1.0), ("step3", 1000.0)])
+def test_the_target_flexion_itself_needs_slack(model, subject, label, least_slack_N):
+    case = CASES[label]
+    target = make_consistent.target_posture(model, subject, case.total_deg)
+    result = model.run(*ConsistencyProblem(model, case.n_steps).path(*target), tables=False)
+    assert result.largest_slack > least_slack_N                    # 3.6 N and 3.0e3 N measured
+
+
+@pytest.mark.parametrize("label", ["small", "step3"])
+def test_a_hundredth_of_a_millimetre_breaks_the_closure(model, subject, label):
+    positions, rotations = truth(subject, label)
+    moved = positions.copy()
+    moved[-1, model.body_names.index("L3")] += [0.0, 0.0, 0.01]         # 0.01 mm forward at the last step
+    result = model.run(moved, rotations, tables=False)
+    assert result.largest_slack > 100 * TOLERANCE * result.largest_load_N
+
+
+@pytest.mark.parametrize("label, landmark_mm, level_deg", [("small", 0.1, 0.1), ("step3", 1.5, 1.1)])
+def test_truth_stays_close_to_the_target(model, subject, label, landmark_mm, level_deg):
+    positions, rotations = truth(subject, label)
+    target = make_consistent.target_posture(model, subject, CASES[label].total_deg)
+    far = deviation_summary(model, positions[-1], rotations[-1], *target)
+    assert 0 < far["landmark_mm"] < landmark_mm                     # 0.046 and 1.27 mm measured
+    assert far["level_rotation_deg"] < level_deg                    # 0.065 and 1.02 deg measured
+    upright_p, upright_r = model.upright_poses()
+    np.testing.assert_allclose(positions[0], upright_p, atol=1e-12)
+    np.testing.assert_allclose(rotations[0], upright_r, atol=1e-12)
+
+
+def test_three_step_path_is_the_column_interpolation_a_run_builds(model, subject):
+    positions, rotations = truth(subject, "step3")
+    assert positions.shape[0] == 4
+    inferior = ConsistencyProblem(model, 3).inferior
+    rot, pos = interpolate_column(rotations[0], positions[0], rotations[3], positions[3], inferior,
+                                  np.array([1 / 3, 2 / 3]))
+    np.testing.assert_allclose(pos, positions[1:3], atol=1e-9)
+    np.testing.assert_allclose(rot, rotations[1:3], atol=1e-12)
+    rebuilt = np.concatenate([positions[:1], pos, positions[3:]]), np.concatenate([rotations[:1], rot, rotations[3:]])
+    result = model.run(*rebuilt, tables=False)
+    assert result.largest_slack < TOLERANCE * result.largest_load_N
+
+
+def test_ground_stays_and_the_head_rides_on_t1(model, subject):
+    positions, rotations = truth(subject, "step3")
+    names = model.body_names
+    head, t1 = names.index("head"), names.index("T1")
+    for ground in ("sacrum", "pelvis"):
+        assert np.array_equal(positions[:, names.index(ground)], np.repeat(positions[:1, names.index(ground)], 4, 0))
+    relative = np.swapaxes(rotations[:, t1], -1, -2) @ rotations[:, head]
+    np.testing.assert_allclose(relative, np.repeat(relative[:1], 4, axis=0), atol=1e-12)
+
+
+def test_posture_files_keep_full_precision():
+    text = (SAMPLE / "postures" / "consistent_3step.csv").read_text()
+    rows = [line for line in text.splitlines() if line and not line.startswith("#")][1:]
+    digits = [len(cell.split(".")[-1]) for row in rows for cell in row.split(",")[2:] if "." in cell]
+    assert np.median(digits) >= 12                                 # repr floats, not 6 decimals
+
+
+def test_committed_truth_is_what_the_generator_makes(subject):
+    built = make_consistent.build_case(CompleteModel.from_subject(subject), subject, CASES["small"])
+    assert built["out"].status == "converged"
+    assert built["text"] == (SAMPLE / "postures" / CASES["small"].file).read_text(encoding="utf-8")
+
+
+def test_run_configs_parse_and_use_the_settings_the_truth_was_made_for():
+    defaults = ChainSettings()
+    for name, case in (("run_small.toml", CASES["small"]), ("run_3step.toml", CASES["step3"])):
+        config = load_config(SAMPLE / "consistent" / name)
+        assert config.geometry.steps == case.n_steps
+        assert config.geometry.final_posture == f"{case.label}.{case.n_steps}"
+        lp = config.lp
+        assert (lp.criterion, lp.reaction_weight, lp.moment_weight_upright, lp.moment_weight_flexed,
+                lp.slack_weight, config.loads.dead_load_N) == (
+            defaults.criterion, defaults.reaction_weight, defaults.moment_weight_upright,
+            defaults.moment_weight_flexed, defaults.slack_weight, defaults.dead_load_N)
+
+
+def test_true_landmarks_are_the_posture_files_in_the_world(model, subject):
+    world = pd.read_csv(SAMPLE / "consistent" / "truth" / "landmarks.csv", comment="#")
+    assert sorted(world["posture"].unique()) == ["small.0", "small.1", "step3.0", "step3.1", "step3.2", "step3.3"]
+    positions, rotations = truth(subject, "step3")
+    here = world[world["posture"] == "step3.3"]
+    expected = model.geometry(positions[3], rotations[3]).landmark_position
+    np.testing.assert_allclose(here[["X_mm", "Y_mm", "Z_mm"]].to_numpy(float), expected, atol=1e-9)
