@@ -368,7 +368,8 @@ class _Stepper:
         solution = self.solver.solve(lp)
         if not solution.optimal:
             return solution.status, None, None, np.nan
-        return solution.status, solution.x[:n], solution.x[n:n + len(forces)], solution.objective
+        new_forces = np.maximum(solution.x[n:n + len(forces)], 0.0)    # HiGHS may leave -1e-9 on a bound
+        return solution.status, solution.x[:n], new_forces, solution.objective
 
 
 def _target_phase(stepper: _Stepper, positions, rotations, forces, scale: float, history: list):
