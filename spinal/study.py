@@ -496,9 +496,9 @@ def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tole
     fig, ax = plt.subplots(figsize=(6, 4))
     for column, label in (("largest_slack_force_N", "largest slack force (N)"),
                           ("largest_slack_moment_Nmm", "largest slack moment (N mm)")):
-        mid = summary[f"{column}_q50"]
-        ax.fill_between(s, np.maximum(summary[f"{column}_q05"], 1e-12), summary[f"{column}_q95"], alpha=0.25)
-        ax.plot(s, mid, marker="o", label=label + ", median, 5-95 %")
+        positive = lambda q: summary[f"{column}_q{q}"].where(summary[f"{column}_q{q}"] > 0)  # noqa: E731  log axis
+        ax.fill_between(s, positive("05"), positive("95"), alpha=0.25)
+        ax.plot(s, positive("50"), marker="o", label=label + ", median, 5-95 % (zeros not drawn)")
     ax.axhline(tolerance_N, color="k", lw=0.8, ls=":", label="force tolerance (N)")
     ax.set(xscale="log", yscale="log", xlabel="sigma (mm)", ylabel="slack", title="slack of the deformed LP")
     ax.legend(fontsize=7)
@@ -506,14 +506,21 @@ def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tole
 
     groups = group_names(frame)
     sigmas = sorted(frame["sigma_mm"].unique())
-    fig, axes = plt.subplots(1, len(sigmas), figsize=(3.2 * len(sigmas), 4), squeeze=False, sharey=False)
-    for ax, sigma in zip(axes[0], sigmas):
+    ncols = min(5, len(sigmas))
+    nrows = -(-len(sigmas) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 3.6 * nrows), squeeze=False)
+    for ax in axes.flat[len(sigmas):]:
+        ax.set_visible(False)
+    short = [g.replace("iliocostalis_", "ilio_").replace("quadratus_", "quadr_").replace("internal_", "int_")
+             for g in groups]
+    for ax, sigma in zip(axes.flat, sigmas):
         part = frame[frame["sigma_mm"] == sigma]
         ax.boxplot([part[f"force_deviation_{g}_N"].dropna().to_numpy() for g in groups], showfliers=False)
-        ax.set_xticks(range(1, len(groups) + 1), [g[:10] for g in groups], rotation=70, fontsize=7)
+        ax.set_xticks(range(1, len(groups) + 1), short, rotation=70, fontsize=7)
         ax.set_title(f"sigma {sigma:g} mm", fontsize=9)
         ax.axhline(0.0, color="grey", lw=0.8)
-    axes[0][0].set_ylabel("group force - truth (N)")
+    for row in axes:
+        row[0].set_ylabel("group force - truth (N)")
     fig.suptitle("strand-force deviation by muscle group")
     out.append(_save(fig, folder / "forces.png"))
     return out
@@ -624,7 +631,10 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
                      f"{r.applied_force_rms_error_N_linear:.3g} | {r.landmark_rms_error_mm_q50:.3g} | "
                      f"{r.rotation_rms_error_deg_q50:.3g} |")
     cv = [c for c in summary.columns if c.startswith("force_cv_")]
+    truth_forces = ", ".join(f"{g} {f:.4g}" for g, f in info.get("truth_group_force_N", {}).items())
     lines += ["", "## Strand-force coefficient of variation by group", "",
+              "SD / |mean| over the trials of each group's total strand force (deformed LP). The truth's group "
+              f"totals (N): {truth_forces}; a group whose total is near zero has a large CV from small forces.", "",
               "| sigma mm | " + " | ".join(c[len("force_cv_"):] for c in cv) + " |",
               "|---|" + "---|" * len(cv)]
     for _, r in summary.iterrows():
@@ -732,7 +742,8 @@ def finish_study(out: Path, spec: StudySpec, plan, progress_say=print) -> dict:
             "tolerance": spec.tolerance, "force_scale_N": ctx.force_scale_N, "moment_scale_Nmm": ctx.moment_scale_Nmm,
             "truth_largest_slack_force_N": float(truth_slack[:, :3].max()),
             "truth_largest_slack_moment_Nmm": float(truth_slack[:, 3:].max()),
-            "prediction": prediction, "threshold_sigma_mm": threshold(summary)}
+            "prediction": prediction, "threshold_sigma_mm": threshold(summary),
+            "truth_group_force_N": dict(zip(ctx.group_names, map(float, ctx.truth_group_force_N)))}
     info["truth_feasible"] = bool(info["truth_largest_slack_force_N"] <= spec.tolerance * ctx.force_scale_N
                                   and info["truth_largest_slack_moment_Nmm"] <= spec.tolerance * ctx.moment_scale_Nmm)
     report = report_markdown(summary, info)
