@@ -63,7 +63,7 @@ def test_a_hundredth_of_a_millimetre_breaks_the_closure(model, subject, label):
     moved = positions.copy()
     moved[-1, model.body_names.index("L3")] += [0.0, 0.0, 0.01]         # 0.01 mm forward at the last step
     result = model.run(moved, rotations, tables=False)
-    assert result.largest_slack > 100 * TOLERANCE * result.largest_load_N
+    assert result.largest_slack > 100 * TOLERANCE * result.largest_load_N      # 28 N and 19.5 N measured
 
 
 @pytest.mark.parametrize("label, landmark_mm, level_deg", [("small", 0.1, 0.1), ("step3", 1.5, 1.1)])
