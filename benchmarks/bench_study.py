@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linprog
 
-from geometry.nodes import fit_postures
 from geometry.pose import fit_poses
 from solve.lp.highs import HighsSolver, Solution
 from spinal.config import load_config
@@ -69,7 +68,8 @@ def naive_trial(spec, sigma, seed):
         measured = np.empty((len(body_of), 3))
         for i in range(len(body_of)):
             b = body_of[i]
-            measured[i] = spec.truth_rotations[s, b] @ model.local[i] + spec.truth_positions[s, b] + sigma * rng.standard_normal(3)
+            exact = spec.truth_rotations[s, b] @ model.local[i] + spec.truth_positions[s, b]
+            measured[i] = exact + sigma * rng.standard_normal(3)
         for b in range(bodies):
             if b in ground:
                 continue

@@ -271,7 +271,8 @@ def chain_metrics(ctx: TrialContext, result: ChainResult) -> dict:
     total_f = float(np.linalg.norm(slack[:, :3], axis=1).sum())
     total_m = float(np.linalg.norm(slack[:, 3:], axis=1).sum())
     tol = ctx.spec.tolerance
-    row |= {"feasible": bool(optimal and largest_f <= tol * ctx.force_scale_N and largest_m <= tol * ctx.moment_scale_Nmm),
+    closes = largest_f <= tol * ctx.force_scale_N and largest_m <= tol * ctx.moment_scale_Nmm
+    row |= {"feasible": bool(optimal and closes),
             "upright_status": result.upright.status, "deformed_status": deformed.status,
             "largest_slack_force_N": largest_f, "largest_slack_moment_Nmm": largest_m,
             "total_slack_force_N": total_f, "total_slack_moment_Nmm": total_m,
@@ -280,7 +281,9 @@ def chain_metrics(ctx: TrialContext, result: ChainResult) -> dict:
             "total_slack_force_pct": 100 * total_f / ctx.total_force_scale_N,
             "total_slack_moment_pct": 100 * total_m / ctx.total_moment_scale_Nmm,
             "objective_upright": float(result.upright.objective), "objective_deformed": float(deformed.objective)}
-    groups = np.bincount(ctx.group_of_strand, deformed.strand_force_N, len(ctx.group_names)) if optimal else np.full(len(ctx.group_names), np.nan)
+    n_groups = len(ctx.group_names)
+    groups = (np.bincount(ctx.group_of_strand, deformed.strand_force_N, n_groups) if optimal
+              else np.full(n_groups, np.nan))
     for name, value, truth in zip(ctx.group_names, groups, ctx.truth_group_force_N):
         row[f"force_{name}_N"] = float(value)
         row[f"force_deviation_{name}_N"] = float(value - truth)
@@ -461,7 +464,8 @@ def summarise(frame: pd.DataFrame, prediction: dict) -> pd.DataFrame:
         row["applied_moment_rms_error_Nmm_linear"] = prediction["applied_moment_rms_per_mm"] * float(sigma)
         for g in group_names(part):
             values = part[f"force_{g}_N"]
-            row[f"force_cv_{g}"] = float(values.std(ddof=1) / abs(values.mean())) if n > 1 and values.mean() else math.nan
+            spread = values.std(ddof=1) / abs(values.mean()) if n > 1 and values.mean() else math.nan
+            row[f"force_cv_{g}"] = float(spread)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -476,24 +480,33 @@ def threshold(summary: pd.DataFrame) -> float:
 
 
 def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tolerance_N: float) -> list[Path]:
-    """feasible_fraction.png, slack.png, forces.png in ``folder`` (written atomically)."""
+    """feasible_fraction.png, slack.png, forces.png in ``folder`` (each written atomically)."""
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     folder.mkdir(parents=True, exist_ok=True)
-    s = summary["sigma_mm"].to_numpy()
-    out = []
+    return [_save(feasible_figure(summary), folder / "feasible_fraction.png"),
+            _save(slack_figure(summary, tolerance_N), folder / "slack.png"),
+            _save(forces_figure(frame), folder / "forces.png")]
 
+
+def feasible_figure(summary: pd.DataFrame):
+    """Feasible fraction against sigma (log), with 95 % Wilson intervals."""
+    import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4))
-    f = summary["feasible_fraction"].to_numpy()
+    s, f = summary["sigma_mm"].to_numpy(), summary["feasible_fraction"].to_numpy()
     bars = np.clip([f - summary["feasible_low"], summary["feasible_high"] - f], 0.0, None)   # rounding at 0, 1
     ax.errorbar(s, f, yerr=bars, marker="o", capsize=3)
     ax.axhline(0.5, color="grey", lw=0.8, ls="--")
     ax.set(xscale="log", ylim=(-0.05, 1.05), xlabel="sigma (mm)", ylabel="feasible fraction (95 % Wilson)",
            title="deformed-posture LP closes (largest slack under tolerance)")
-    out.append(_save(fig, folder / "feasible_fraction.png"))
+    return fig
 
+
+def slack_figure(summary: pd.DataFrame, tolerance_N: float):
+    """Largest slack force and moment against sigma, log-log, median and 5-95 % band."""
+    import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4))
+    s = summary["sigma_mm"].to_numpy()
     for column, label in (("largest_slack_force_N", "largest slack force (N)"),
                           ("largest_slack_moment_Nmm", "largest slack moment (N mm)")):
         positive = lambda q: summary[f"{column}_q{q}"].where(summary[f"{column}_q{q}"] > 0)  # noqa: E731  log axis
@@ -502,8 +515,12 @@ def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tole
     ax.axhline(tolerance_N, color="k", lw=0.8, ls=":", label="force tolerance (N)")
     ax.set(xscale="log", yscale="log", xlabel="sigma (mm)", ylabel="slack", title="slack of the deformed LP")
     ax.legend(fontsize=7)
-    out.append(_save(fig, folder / "slack.png"))
+    return fig
 
+
+def forces_figure(frame: pd.DataFrame):
+    """Box plots of each muscle group's force deviation from the truth, one panel per sigma."""
+    import matplotlib.pyplot as plt
     groups = group_names(frame)
     sigmas = sorted(frame["sigma_mm"].unique())
     ncols = min(5, len(sigmas))
@@ -522,8 +539,7 @@ def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tole
     for row in axes:
         row[0].set_ylabel("group force - truth (N)")
     fig.suptitle("strand-force deviation by muscle group")
-    out.append(_save(fig, folder / "forces.png"))
-    return out
+    return fig
 
 
 def _save(fig, path: Path) -> Path:
@@ -567,7 +583,8 @@ def answer_lines(summary: pd.DataFrame, info: dict) -> list[str]:
         lines.append(f"- Threshold: below {s.min():g} mm; fewer than half the trials are feasible at every sigma "
                      f"studied ({s.min():g}-{s.max():g} mm).")
     else:
-        lines.append(f"- Threshold: above {s.max():g} mm; at least half the trials are feasible at every sigma studied.")
+        lines.append(f"- Threshold: above {s.max():g} mm; at least half the trials are feasible at every "
+                     "sigma studied.")
     return lines
 
 
@@ -607,7 +624,8 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
              + (" (the truth is not self-consistent: the model cannot close even on exact geometry)."
                 if not info["truth_feasible"] else " (closes on exact geometry)."),
              f"- noise on {info['noise_on']}: " + (
-                 "N(0, sigma^2) on each 3-D landmark co-ordinate (the thesis's framing)." if info["noise_on"] == "landmarks"
+                 "N(0, sigma^2) on each 3-D landmark co-ordinate (the thesis's framing)."
+                 if info["noise_on"] == "landmarks"
                  else "N(0, sigma^2) on each of the four film readings of a point, reconstructed by eq. 5-4..5-6 "
                       "(depth error about c/b times larger)."),
              f"- trials per sigma: {info['trials']}; seed {info['seed']}; per-trial seeds "
@@ -642,7 +660,8 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
     lines += ["", "## Linearised prediction", "",
               "The applied forces of the structural analysis are linearised about the truth (central differences "
               "of every movable body's pose at every step) and the fitted-pose covariance (geometry.pose, "
-              f"(J^T S^-1 J)^-1) propagated: RMS applied-force error {info['prediction']['applied_force_rms_per_mm']:.4g} N "
+              "(J^T S^-1 J)^-1) propagated: RMS applied-force error "
+              f"{info['prediction']['applied_force_rms_per_mm']:.4g} N "
               f"and moment error {info['prediction']['applied_moment_rms_per_mm']:.4g} N mm per mm of sigma. "
               "Beside the Monte Carlo values in the table: they agree while the fits stay linear; where the "
               "Monte Carlo value departs, the pose errors are no longer small (bars switching, large rotations).",
@@ -692,7 +711,8 @@ def write_recording(path: Path, spec: StudySpec, plan, frame: pd.DataFrame, summ
     names = spec.tables["bodies"]["body"].tolist()
     labels = spec.tables["landmarks"]["landmark"].tolist()
     for s, sigma in enumerate(plan.sigmas_mm):
-        for trial, seq in zip(range(min(SAMPLED_TRIALS, plan.trials)), trial_seed_sequences(plan.seed, s, 0, plan.trials)):
+        sampled = min(SAMPLED_TRIALS, plan.trials)
+        for trial, seq in zip(range(sampled), trial_seed_sequences(plan.seed, s, 0, sampled)):
             measured, positions, rotations, result = sampled_trial(spec, sigma, seq)
             rec.stream.set_time(TRIAL_TIMELINE, sequence=s * plan.trials + trial)
             rec.landmarks(measured[-1], labels)

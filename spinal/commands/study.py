@@ -31,7 +31,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("study", help="sensitivity study: feasibility of the complete model against sigma",
                               description=__doc__)
     p.error = types.MethodType(_one_line_error, p)
-    p.add_argument("config", metavar="CONFIG.toml", help="run configuration (subject, stereo set-up, loads, LP); required")
+    p.add_argument("config", metavar="CONFIG.toml",
+                   help="run configuration (subject, stereo set-up, loads, LP); required")
     p.add_argument("--sigma-mm", dest="sigma_mm", type=float, action="append", required=True, metavar="MM",
                    help="standard deviation of the measurement error, mm (> 0); repeat for a sweep; required")
     p.add_argument("--trials", type=int, required=True, metavar="N", help="trials per sigma (count, >= 1); required")
