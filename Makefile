@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml | $(BIN)/python
 
 run: $(STAMP)
 	$(BIN)/spinal subject sample_data/boy11
-	$(BIN)/spinal run sample_data/boy11/run.toml --out out/run
+	$(BIN)/spinal run sample_data/boy11/consistent/run_small.toml --out out/run
 
 test: $(STAMP)
 	$(BIN)/python -m pytest tests

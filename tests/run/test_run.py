@@ -1,6 +1,7 @@
 """spinal run end to end on the sample subject: outputs, recording, review, atomic failure."""
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -11,12 +12,13 @@ from spinal.review import read_recording
 from spinal.run import OUTPUT_FILES
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "boy11"
+CONFIG = SAMPLE / "consistent" / "run_small.toml"      # what `make run` runs
+PATH_KEYS = re.compile(r'^(path|setup|readings|fiducials|appliances)(\s*=\s*)"([^"]*)"', re.MULTILINE)
 
 
 def config_copy(folder, *edits):
-    """The sample run config, relative paths made absolute, with (old, new) edits, written into ``folder``."""
-    text = (SAMPLE / "run.toml").read_text().replace('"stereo/', f'"{SAMPLE}/stereo/')
-    text = text.replace('path = "."', f'path = "{SAMPLE}"')
+    """The make-run config, relative paths made absolute, with (old, new) edits, written into ``folder``."""
+    text = PATH_KEYS.sub(lambda m: f'{m[1]}{m[2]}"{(CONFIG.parent / m[3]).resolve()}"', CONFIG.read_text())
     for old, new in edits:
         assert old in text
         text = text.replace(old, new)
@@ -28,7 +30,7 @@ def config_copy(folder, *edits):
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "out"
-    assert main(["run", str(SAMPLE / "run.toml"), "--out", str(out)]) == 0
+    assert main(["run", str(CONFIG), "--out", str(out)]) == 0
     return out
 
 
@@ -46,7 +48,7 @@ def test_recording_has_the_documented_entities_at_every_step(run_dir):
         assert steps[entity] == [0, 1], entity
     for entity in ("/world/elements", "/world/applied", "/world/reactions", "/lp/deformed/slack"):
         assert steps[entity] == [1], entity
-    assert "/films/flexion.0/film1/readings" in steps and "/summary" in steps
+    assert "/films/small.0/film1/readings" in steps and "/summary" in steps
 
 
 def test_review_reproduces_summary_numbers_exactly(run_dir, capsys):
@@ -74,9 +76,9 @@ def test_failed_run_leaves_earlier_outputs(run_dir, tmp_path, capsys):
     shutil.copytree(run_dir, out)
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     bad = tmp_path / "bad.csv"
-    bad.write_text((SAMPLE / "stereo" / "readings.csv").read_text().replace("flexion.1,T7.SP_tip,", "flexion.1,T7.SP_tip,x", 1))
+    bad.write_text((CONFIG.parent / "readings.csv").read_text().replace("small.1,T7.SP_tip,", "small.1,T7.SP_tip,x", 1))
     (tmp_path / "cfg").mkdir()
-    path = config_copy(tmp_path / "cfg", (f'"{SAMPLE}/stereo/readings.csv"', f'"{bad}"'))
+    path = config_copy(tmp_path / "cfg", (f'"{(CONFIG.parent / "readings.csv").resolve()}"', f'"{bad}"'))
     assert main(["run", str(path), "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.csv" in err[0] and "row" in err[0]
