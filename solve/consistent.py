@@ -31,9 +31,9 @@ Why this formulation (docs/consistent.md): holding F fixed and correcting the lo
 first attempt) inverts ``I - K_geo K^-1``, which is nearly singular because the passive
 column under the carried compressive pre-load is close to buckling; here the muscles take
 the directions the structure cannot, and the posture is adjusted where the structure is stiff
-(landmarks move by 0.05 mm for the 2 deg sample flexion, 1.3 mm for the 75 deg one). The strand-cost term keeps the solution away from
-the edge of the muscles' feasible set, so that the chain's own LP at the truth (minimum strand
-cost, slack weight 1000) has dual prices below the slack weight and needs no slack.
+(landmarks move by 0.05 mm for the 2 deg sample flexion, 1.3 mm for the 75 deg one). The small
+strand-cost term makes F the chain criterion's cheapest forces at the posture reached; the
+chain's own LP at the truth (minimum strand cost, slack weight 1000) then needs no slack.
 
 Between upright and final the path is the column interpolation of
 :func:`geometry.increments.interpolate_column` (what a run with ``steps = n`` builds), so
