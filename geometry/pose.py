@@ -20,9 +20,9 @@ from enum import IntEnum
 
 import numpy as np
 
-from geometry.rotations import matrix_to_rotvec, rotvec_to_matrix, skew
+from geometry.rotations import matrix_to_rotvec, skew
 
-CHUNK_FITS = 2048          # fits per chunk: temporaries stay a few MB (page faults are costly)
+CHUNK_FITS = 8192          # fits per chunk: the per-point temporaries stay within the caches
 MAX_ITERATIONS = 20
 # Newton stops after a step below these: convergence is quadratic, so what remains after that
 # step is of the order of its square (< 1e-12 mm, rad).
@@ -66,6 +66,142 @@ class PoseFit:
     iterations: int
 
 
+# --- 3x3 algebra on stacks laid out component-first, ``(3, 3, n)`` (fits on the last axis) ---------
+# Every fit's 3x3 and 6x6 algebra below is written out on such stacks: each entry is one
+# contiguous (n,) array, so an operation costs one pass over n numbers instead of n calls of a
+# small-matrix kernel (numpy's batched svd/solve/inv and 3x3 matmul spend 0.1-4 us per matrix).
+_SYM_PAIRS = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))    # the 6 stored entries of a symmetric 3x3
+_SYM_INDEX = np.array([[0, 3, 4], [3, 1, 5], [4, 5, 2]])          # (i, j) -> position in _SYM_PAIRS
+_EYE = np.eye(3)[..., None]
+
+
+def _full(sym: np.ndarray) -> np.ndarray:
+    """Symmetric 3x3 stacks from their 6 stored entries: (6, ...) -> (3, 3, ...)."""
+    return sym[_SYM_INDEX]
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross products of (3, ...) stacks."""
+    return np.stack([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
+def _cofactors(m: np.ndarray) -> np.ndarray:
+    """Cofactor matrices of (3, 3, n) stacks (rows: cross products of the other two rows)."""
+    return np.stack([_cross(m[1], m[2]), _cross(m[2], m[0]), _cross(m[0], m[1])])
+
+
+def _inverse(m: np.ndarray) -> np.ndarray:
+    """Inverses of (3, 3, n) stacks: adjugate / determinant."""
+    cof = _cofactors(m)
+    return cof.swapaxes(0, 1) / np.sum(m[0] * cof[0], axis=0)
+
+
+def _solve(m: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solutions x of m x = rhs: m (3, 3, n), rhs (3, n) (Cramer's rule)."""
+    cof = _cofactors(m)
+    return np.einsum("jin,jn->in", cof, rhs) / np.sum(m[0] * cof[0], axis=0)
+
+
+def _mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Matrix products of (3, 3, n) stacks."""
+    return np.einsum("ikn,kjn->ijn", a, b)
+
+
+def _axial(t: np.ndarray) -> np.ndarray:
+    """``sum_lm eps_lmj t[l, m]`` over the first two axes of t (3, 3, ...): the vector of its skew part x 2."""
+    return np.stack([t[1, 2] - t[2, 1], t[2, 0] - t[0, 2], t[0, 1] - t[1, 0]])
+
+
+def _pick(a: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """Fits ``index`` of a stack with the fits on the last axis, C-contiguous (``a[..., index]`` is not)."""
+    return np.take(a, index, axis=-1)
+
+
+def _trace(t: np.ndarray) -> np.ndarray:
+    return t[0, 0] + t[1, 1] + t[2, 2]
+
+
+def _sym_matvec(sym: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Products S v of symmetric matrices stored as (6, ...) and vectors (3, ...)."""
+    return np.stack([sym[0] * v[0] + sym[3] * v[1] + sym[4] * v[2],
+                     sym[3] * v[0] + sym[1] * v[1] + sym[5] * v[2],
+                     sym[4] * v[0] + sym[5] * v[1] + sym[2] * v[2]])
+
+
+def _exp_left(rotvec: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``exp([v]x) @ R`` for rotvec (3, n) rad and rotation (3, 3, n) (Rodrigues, as
+    :func:`geometry.rotations.rotvec_to_matrix`, with ``[v]x^2 = v v^T - |v|^2 I``)."""
+    theta2 = np.sum(rotvec * rotvec, axis=0)
+    theta = np.sqrt(theta2)
+    small = theta < 1e-4
+    safe = np.where(small, 1.0, theta)
+    # Taylor series below 1e-4 rad: error < 1e-20
+    a = np.where(small, 1 - theta2 / 6 + theta2 ** 2 / 120, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - theta2 / 24 + theta2 ** 2 / 720, (1 - np.cos(safe)) / safe ** 2)
+    av = a * rotvec
+    turn = b * rotvec[:, None] * rotvec[None] + (1 - b * theta2) * _EYE
+    turn[0, 1] -= av[2]
+    turn[0, 2] += av[1]
+    turn[1, 0] += av[2]
+    turn[1, 2] -= av[0]
+    turn[2, 0] -= av[1]
+    turn[2, 1] += av[0]
+    return _mul(turn, rotation)
+
+
+# --- closed-form start: weighted Kabsch / Umeyama -----------------------------------------------
+POLAR_MAX_ITERATIONS = 30
+POLAR_TOLERANCE = 1e-13    # largest change of an entry of the orthogonal factor in the last step
+POLAR_MIN_DET = 1e-6       # det(H) / |H|_F^3 below which the SVD is used (condition number > ~1e3)
+
+
+def _rotation_from_cross(cross: np.ndarray) -> np.ndarray:
+    """The proper rotation R maximising tr(R H) for cross-covariances H (3, 3, n) = sum w b y^T.
+
+    Kabsch/Umeyama: with ``H = U S V^T``, ``R = V diag(1, 1, det(V U^T)) U^T`` (Umeyama 1991,
+    eq. 39). When det(H) > 0 this is the orthogonal polar factor of H^T, computed here by the
+    scaled Newton iteration ``X <- (z X + X^-T / z) / 2``, ``z = (|X^-1|_F / |X|_F)^1/2``
+    (Higham 1986), quadratically convergent; H with det(H) <= 0 (the reflection case) or
+    ill-conditioned (nearly collinear or coplanar points) goes through numpy's SVD as before.
+    """
+    x = np.ascontiguousarray(cross.swapaxes(0, 1))
+    size = np.sqrt(np.sum(x * x, axis=(0, 1)))
+    with np.errstate(all="ignore"):
+        regular = np.sum(x[0] * _cofactors(x)[0], axis=0) > POLAR_MIN_DET * size ** 3
+        x = np.where(regular, x, _EYE)
+        for _ in range(POLAR_MAX_ITERATIONS):
+            cof = _cofactors(x)
+            det = np.sum(x[0] * cof[0], axis=0)
+            zeta = np.sqrt(np.sqrt(np.sum(cof * cof, axis=(0, 1)) / np.sum(x * x, axis=(0, 1))) / np.abs(det))
+            new = 0.5 * (zeta * x + cof / (zeta * det))
+            change = np.max(np.abs(new - x), axis=(0, 1))
+            x = new
+            if not np.any(change > POLAR_TOLERANCE):
+                break
+    irregular = np.flatnonzero(~(regular & (change <= POLAR_TOLERANCE)))
+    if irregular.size:
+        u, _, vt = np.linalg.svd(cross[:, :, irregular].transpose(2, 0, 1))
+        # reflection fix: det(V U^T) = -1 would give a mirror image (Umeyama 1991, eq. 39)
+        sign = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
+        fix = np.ones((len(sign), 3))
+        fix[:, 2] = np.where(sign == 0, 1.0, sign)
+        x[:, :, irregular] = (np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))).transpose(1, 2, 0)
+    return x
+
+
+def _kabsch(body, measured, weights):
+    """Weighted Kabsch on component-first stacks: body, measured (3, P, n) mm, weights (P, n).
+
+    Returns rotation (3, 3, n), translation (3, n) mm and the weighted centroid of measured (3, n) mm.
+    """
+    total = np.maximum(weights.sum(axis=0), 1e-300)
+    centre_b = np.einsum("xpn,pn->xn", body, weights) / total
+    centre_y = np.einsum("xpn,pn->xn", measured, weights) / total
+    weighted_b = weights * (body - centre_b[:, None])
+    rotation = _rotation_from_cross(np.einsum("xpn,lpn->xln", weighted_b, measured - centre_y[:, None]))
+    return rotation, centre_y - np.einsum("ijn,jn->in", rotation, centre_b), centre_y
+
+
 def weighted_kabsch(body_points: np.ndarray, measured: np.ndarray, weights: np.ndarray):
     """Closed-form weighted rigid fit with scalar weights (Kabsch 1976; Umeyama 1991 without scale).
 
@@ -78,37 +214,20 @@ def weighted_kabsch(body_points: np.ndarray, measured: np.ndarray, weights: np.n
     -------
     rotation : (N, 3, 3); translation : (N, 3) mm
     """
-    total = np.maximum(weights.sum(axis=-1), 1e-300)[:, None]
-    centre_b = (weights[:, None, :] @ body_points)[:, 0] / total
-    centre_y = (weights[:, None, :] @ measured)[:, 0] / total
-    weighted_b = weights[..., None] * (body_points - centre_b[:, None])
-    cross = np.swapaxes(weighted_b, 1, 2) @ (measured - centre_y[:, None])
-    u, _, vt = np.linalg.svd(cross)
-    # reflection fix: det(V U^T) = -1 would give a mirror image (Umeyama 1991, eq. 39)
-    sign = np.sign(np.linalg.det(np.swapaxes(vt, 1, 2) @ np.swapaxes(u, 1, 2)))
-    sign = np.where(sign == 0, 1.0, sign)
-    fix = np.ones((len(sign), 3))
-    fix[:, 2] = sign
-    rotation = np.swapaxes(vt, 1, 2) @ (fix[:, :, None] * np.swapaxes(u, 1, 2))
-    translation = centre_y - np.einsum("nij,nj->ni", rotation, centre_b)
-    return rotation, translation
+    soa = lambda a: np.ascontiguousarray(np.asarray(a, dtype=float).transpose(2, 1, 0))  # noqa: E731
+    rotation, translation, _ = _kabsch(soa(body_points), soa(measured), np.asarray(weights, dtype=float).T)
+    return rotation.transpose(2, 0, 1), translation.T
 
 
-_EPS = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _EPS[_i, _j, _k], _EPS[_i, _k, _j] = 1.0, -1.0
-_EPS_KM_J = _EPS.reshape(9, 3)                                    # [(k, m), j] = eps_kmj
-_EPS_MK_I = np.einsum("imk->mki", _EPS).reshape(9, 3)             # [(m, k), i] = eps_imk
-_EPS_QQ = np.einsum("kmi,lnj->klmnij", _EPS, _EPS).reshape(81, 9)  # [(k, l, m, n), (i, j)]
-
-
+# --- Newton refinement with the full 3x3 weights -------------------------------------------------
 @dataclass(frozen=True)
 class _Moments:
-    """Sums over the points of N fits that do not depend on the pose (computed once).
+    """Sums over the points of n fits that do not depend on the pose (computed once), fits last.
 
-    weight_sum[k, l] = sum_p W_p[k, l];  weight_body[(i, k), m] = sum_p W_p[i, k] b_p[m]
-    weight_body2[(k, l), (x, z)] = sum_p W_p[k, l] b_p[x] b_p[z]
+    weight_sum[k, l] = sum_p W_p[k, l];  weight_body[k, l, x] = sum_p W_p[k, l] b_p[x]
+    weight_body2[k, 3 l + x, z] = sum_p W_p[k, l] b_p[x] b_p[z]
     weighted_y[k] = sum_p (W_p y_p)[k];  body_weighted_y[x, k] = sum_p b_p[x] (W_p y_p)[k]
+    trace_body2[x, z] = sum_p tr(W_p) b_p[x] b_p[z];  body2_weight[k, l] = sum_p |b_p|^2 W_p[k, l]
     """
 
     weight_sum: np.ndarray
@@ -116,20 +235,28 @@ class _Moments:
     weight_body2: np.ndarray
     weighted_y: np.ndarray
     body_weighted_y: np.ndarray
+    trace_body2: np.ndarray
+    body2_weight: np.ndarray
 
     def take(self, index: np.ndarray) -> "_Moments":
         """The moments of the fits ``index`` only."""
-        return _Moments(*(getattr(self, f)[index] for f in self.__dataclass_fields__))
+        return _Moments(*(_pick(getattr(self, f), index) for f in self.__dataclass_fields__))
 
 
 def point_moments(body_points: np.ndarray, measured: np.ndarray, weights: np.ndarray) -> _Moments:
-    """Pose-independent moments of N fits: body_points, measured (N, P, 3) mm, weights (N, P, 3, 3)."""
-    n, p = body_points.shape[:2]
-    flat_w = np.swapaxes(weights.reshape(n, p, 9), 1, 2)
-    body2 = (body_points[..., :, None] * body_points[..., None, :]).reshape(n, p, 9)
-    wy = (weights @ measured[..., None])[..., 0]
-    return _Moments(weights.sum(axis=1), flat_w @ body_points, flat_w @ body2, wy.sum(axis=1),
-                    np.swapaxes(body_points, 1, 2) @ wy)
+    """Pose-independent moments of n fits: body_points, measured (3, P, n) mm, weights (6, P, n) 1/mm^2.
+
+    ``weights`` holds the 6 entries of each symmetric W_p (order _SYM_PAIRS), 0 for unused points.
+    """
+    body2 = np.stack([body_points[i] * body_points[j] for i, j in _SYM_PAIRS])
+    wy = _sym_matvec(weights, measured)
+    second = np.einsum("kpn,xpn->kxn", weights, body2)[_SYM_INDEX][:, :, _SYM_INDEX]  # [k, l, x, z]
+    trace_body2 = second[0, 0] + second[1, 1] + second[2, 2]
+    body2_weight = second[:, :, 0, 0] + second[:, :, 1, 1] + second[:, :, 2, 2]
+    n = measured.shape[-1]
+    return _Moments(_full(weights.sum(axis=1)), _full(np.einsum("kpn,xpn->kxn", weights, body_points)),
+                    np.ascontiguousarray(second).reshape(3, 9, 3, n), wy.sum(axis=1),
+                    np.einsum("xpn,kpn->xkn", body_points, wy), trace_body2, body2_weight)
 
 
 def normal_and_gradient(moments: _Moments, rotation: np.ndarray, translation: np.ndarray):
@@ -137,34 +264,52 @@ def normal_and_gradient(moments: _Moments, rotation: np.ndarray, translation: np
 
     With ``a_p = R b_p``, ``J_p = [I, -[a_p]x]`` (derivative of the model under the left
     perturbation) and ``r_p = y_p - a_p - t``, the sums over points reduce to contractions of the
-    moments with R and the Levi-Civita symbol, so the cost does not grow with the point count.
+    moments with R, so the cost does not grow with the point count. The rotation block uses, for
+    symmetric W, ``[a]x^T W [a]x = (tr(W)|a|^2 - a^T W a) I - tr(W) a a^T + W a a^T + a a^T W - |a|^2 W``,
+    whose sums need ``X = sum W a a^T`` and two rotation-invariant moments only.
     The second-order term of the rotation block, ``tr(V) I - (V + V^T)/2`` with
     ``V = sum_p (W_p r_p) a_p^T``, turns Gauss-Newton into Newton's method (quadratic convergence).
 
+    Parameters
+    ----------
+    moments : _Moments of n fits; rotation : (3, 3, n); translation : (3, n) mm
+
     Returns
     -------
-    normal : (N, 6, 6); gradient : (N, 6); newton_extra : (N, 3, 3)
+    normal_tr, normal_rr : (3, 3, n) the off-diagonal and rotation blocks of the normal matrix
+    (its translation block is ``moments.weight_sum``); gradient_t, gradient_r : (3, n);
+    newton_extra : (3, 3, n)
     """
-    n = len(rotation)
-    m4 = (moments.weight_body @ np.swapaxes(rotation, 1, 2)).reshape(n, 3, 3, 3)   # sum W_ik a_m
-    rr = (rotation[:, :, None, :, None] * rotation[:, None, :, None, :]).reshape(n, 9, 9)
-    q = moments.weight_body2 @ np.swapaxes(rr, 1, 2)                                  # sum W_kl a_m a_n
-    normal = np.empty((n, 6, 6))
-    normal[:, :3, :3] = moments.weight_sum
-    cross = -(m4.reshape(n, 3, 9) @ _EPS_KM_J)                                         # -sum W [a]x
-    normal[:, :3, 3:], normal[:, 3:, :3] = cross, np.swapaxes(cross, 1, 2)
-    normal[:, 3:, 3:] = (q.reshape(n, 81) @ _EPS_QQ).reshape(n, 3, 3)                # sum [a]x^T W [a]x
-    wy_a = np.swapaxes(rotation @ moments.body_weighted_y, 1, 2)                     # [k, m] sum (W y)_k a_m
-    q5 = q.reshape(n, 3, 3, 3, 3)
-    wa_a = q5[:, :, 0, :, 0] + q5[:, :, 1, :, 1] + q5[:, :, 2, :, 2]                  # sum (W a)_k a_m
-    wt_a = (np.swapaxes(m4, 2, 3) @ translation[:, None, :, None])[..., 0]           # sum (W t)_k a_m
-    v = wy_a - wa_a - wt_a                                                            # sum (W r)_k a_m
-    grad_t = (moments.weighted_y - (m4[:, :, 0, 0] + m4[:, :, 1, 1] + m4[:, :, 2, 2])
-              - (moments.weight_sum @ translation[:, :, None])[:, :, 0])           # sum W r
-    grad_r = np.swapaxes(v, 1, 2).reshape(n, 9) @ _EPS_MK_I                           # sum a x (W r)
-    trace = (v[:, 0, 0] + v[:, 1, 1] + v[:, 2, 2])[:, None, None]
-    extra = trace * np.eye(3) - 0.5 * (v + np.swapaxes(v, 1, 2))
-    return normal, np.concatenate([grad_t, grad_r], axis=1), extra
+    n = rotation.shape[-1]
+    partial = np.einsum("kjzn,jn->kzn", moments.weight_body2, rotation.reshape(9, n))    # sum_lx P R_lx
+    waa = np.einsum("kzn,mzn->kmn", partial, rotation)                                  # X = sum W a a^T
+    wa = np.einsum("klxn,mxn->klmn", moments.weight_body, rotation)                      # sum W_kl a_m
+    rotated_trace = _mul(_mul(rotation, moments.trace_body2), rotation.swapaxes(0, 1))  # sum tr(W) a a^T
+    normal_rr = waa + waa.swapaxes(0, 1) - rotated_trace - moments.body2_weight
+    normal_rr += (_trace(moments.trace_body2) - _trace(waa)) * _EYE                     # sum [a]x^T W [a]x
+    normal_tr = -_axial(wa.transpose(1, 2, 0, 3)).swapaxes(0, 1)                        # -sum W [a]x
+    gradient_t = (moments.weighted_y - (wa[:, 0, 0] + wa[:, 1, 1] + wa[:, 2, 2])
+                  - np.einsum("kln,ln->kn", moments.weight_sum, translation))          # sum W r
+    wy_a = np.einsum("mxn,xkn->kmn", rotation, moments.body_weighted_y)                 # sum (W y)_k a_m
+    v = wy_a - waa - np.einsum("klmn,ln->kmn", wa, translation)                         # sum (W r)_k a_m
+    extra = _trace(v) * _EYE - 0.5 * (v + v.swapaxes(0, 1))
+    return normal_tr, normal_rr, gradient_t, -_axial(v), extra                          # sum a x (W r)
+
+
+def _newton_step(weight_sum, normal_tr, hessian_rr, gradient_t, gradient_r):
+    """Solution of the 6x6 system ``[[A, B], [B^T, C]] step = gradient`` by eliminating the translation.
+
+    The matrix is made invertible as :func:`regularised` does (+ 1e-12 of its mean diagonal).
+
+    Returns step_t (3, n) mm and step_r (3, n) rad.
+    """
+    trace = _trace(weight_sum) + _trace(hessian_rr)
+    shift = np.where(trace > 0, 1e-12 * trace / 6, 1.0) * _EYE
+    inv_a = _inverse(weight_sum + shift)
+    z = _mul(inv_a, normal_tr)                                                          # A^-1 B
+    schur = hessian_rr + shift - np.einsum("kin,kjn->ijn", normal_tr, z)                # C - B^T A^-1 B
+    step_r = _solve(schur, gradient_r - np.einsum("kin,kn->in", z, gradient_t))
+    return np.einsum("ikn,kn->in", inv_a, gradient_t) - np.einsum("ijn,jn->in", z, step_r), step_r
 
 
 def regularised(normal: np.ndarray) -> np.ndarray:
@@ -180,38 +325,61 @@ def regularised(normal: np.ndarray) -> np.ndarray:
 def newton_refine(moments: _Moments, rotation: np.ndarray, translation: np.ndarray):
     """Newton iterations on SO(3) x R^3 with the full weights, each fit until its own step is small.
 
-    Returns rotation (N, 3, 3), translation (N, 3) mm, the normal matrix at the solution (from
-    each fit's last iteration) (N, 6, 6) and the iterations taken (negative when some fit did not
-    meet the tolerance within MAX_ITERATIONS).
+    Parameters
+    ----------
+    moments : _Moments of n fits; rotation : (3, 3, n) start; translation : (3, n) mm start
+
+    Returns
+    -------
+    rotation (3, 3, n), translation (3, n) mm, the normal matrix blocks ``normal_tr, normal_rr``
+    (3, 3, n) at the solution (from each fit's last iteration) and the iterations taken per fit
+    (n,), -MAX_ITERATIONS for a fit that did not meet the tolerance.
     """
     rotation, translation = rotation.copy(), translation.copy()
-    normal_out = np.empty((len(rotation), 6, 6))
-    active = np.arange(len(rotation))
+    n = rotation.shape[-1]
+    normal_tr, normal_rr = np.empty((3, 3, n)), np.empty((3, 3, n))
+    iterations = np.full(n, -MAX_ITERATIONS)
+    active, part = np.arange(n), moments
     for iteration in range(1, MAX_ITERATIONS + 1):
-        part = moments if len(active) == len(rotation) else moments.take(active)
-        normal, gradient, extra = normal_and_gradient(part, rotation[active], translation[active])
-        hessian = normal.copy()
-        hessian[:, 3:, 3:] += extra
-        step = np.linalg.solve(regularised(hessian), gradient[..., None])[..., 0]
-        translation[active] += step[:, :3]
-        rotation[active] = rotvec_to_matrix(step[:, 3:]) @ rotation[active]
+        rot, tra = _pick(rotation, active), _pick(translation, active)
+        b_tr, b_rr, grad_t, grad_r, extra = normal_and_gradient(part, rot, tra)
+        step_t, step_r = _newton_step(part.weight_sum, b_tr, b_rr + extra, grad_t, grad_r)
+        translation[:, active] = tra + step_t
+        rotation[..., active] = _exp_left(step_r, rot)
         # the normal matrix of this iteration: the last step changes it by ~1e-7 relative
-        done = (np.abs(step[:, :3]).max(axis=1) < STEP_TOLERANCE_MM) & (np.abs(step[:, 3:]).max(axis=1) < STEP_TOLERANCE_RAD)
-        normal_out[active[done]] = normal[done]
-        active = active[~done]
-        if not active.size:
-            return rotation, translation, normal_out, iteration
-    normal_out[active] = normal_and_gradient(moments.take(active), rotation[active], translation[active])[0]
-    return rotation, translation, normal_out, -MAX_ITERATIONS
+        done = (np.abs(step_t).max(axis=0) < STEP_TOLERANCE_MM) & (np.abs(step_r).max(axis=0) < STEP_TOLERANCE_RAD)
+        finished = active[done]
+        normal_tr[..., finished], normal_rr[..., finished] = b_tr[..., done], b_rr[..., done]
+        iterations[finished] = iteration
+        if done.all():
+            return rotation, translation, normal_tr, normal_rr, iterations
+        active, part = active[~done], part.take(np.flatnonzero(~done))
+    normal_tr[..., active], normal_rr[..., active] = normal_and_gradient(part, _pick(rotation, active),
+                                                                         _pick(translation, active))[:2]
+    return rotation, translation, normal_tr, normal_rr, iterations
 
 
 def spread_ratios(body_points, weights):
-    """Second / first principal standard deviation of the weighted body points, (N,)."""
-    total = np.maximum(weights.sum(axis=-1), 1e-300)[:, None]
-    centred = body_points - ((weights[:, None, :] @ body_points)[:, 0] / total)[:, None]
-    scatter = (np.swapaxes(weights[..., None] * centred, 1, 2) @ centred) / total[..., None]
-    eig = np.clip(np.linalg.eigvalsh(scatter), 0, None)
-    return np.sqrt(eig[:, 1] / np.maximum(eig[:, 2], 1e-300))
+    """Second / first principal standard deviation of weighted body points (3, P, n) mm, weights (P, n).
+
+    The eigenvalues of the 3x3 scatter matrices in closed form (trigonometric solution of the
+    characteristic cubic, Smith 1961).
+    """
+    total = np.maximum(weights.sum(axis=0), 1e-300)
+    centred = body_points - (np.einsum("xpn,pn->xn", body_points, weights) / total)[:, None]
+    scatter = np.stack([np.einsum("pn,pn->n", weights * centred[i], centred[j]) for i, j in _SYM_PAIRS]) / total
+    mean = (scatter[0] + scatter[1] + scatter[2]) / 3
+    off = scatter[3] ** 2 + scatter[4] ** 2 + scatter[5] ** 2
+    radius = np.sqrt(((scatter[0] - mean) ** 2 + (scatter[1] - mean) ** 2 + (scatter[2] - mean) ** 2 + 2 * off) / 6)
+    safe = np.where(radius > 0, radius, 1.0)
+    shifted = scatter.copy()
+    shifted[:3] -= mean
+    half_det = np.sum(_full(shifted)[0] * _cofactors(_full(shifted))[0], axis=0) / (2 * safe ** 3)
+    angle = np.arccos(np.clip(half_det, -1.0, 1.0)) / 3
+    largest = mean + 2 * radius * np.cos(angle)
+    smallest = mean + 2 * radius * np.cos(angle + 2 * np.pi / 3)
+    middle = 3 * mean - largest - smallest
+    return np.sqrt(np.clip(middle, 0, None) / np.maximum(largest, 1e-300))
 
 
 def covariance_defects(covariance: np.ndarray) -> np.ndarray:
@@ -266,58 +434,83 @@ def _check_covariances(covariance: np.ndarray, mask: np.ndarray) -> None:
                          f"found {np.array2string(cov, precision=4)}")
 
 
-def _fit_chunk(body_points, measured, covariance, mask):
-    """Fit n poses: body_points, measured (n, P, 3); covariance (n, P, 3, 3) or None; mask (n, P)."""
-    weights = np.eye(3) if covariance is None else invert_covariances(np.where(mask[..., None, None], covariance, np.eye(3)))
-    weights = np.broadcast_to(weights, measured.shape + (3,)) * mask[..., None, None]
-    body_points = np.where(mask[..., None], body_points, 0.0)
-    measured = np.where(mask[..., None], measured, 0.0)
-    scalar = np.where(mask, (weights[..., 0, 0] + weights[..., 1, 1] + weights[..., 2, 2]) / 3, 0.0)
-    rotation, translation = weighted_kabsch(body_points, measured, scalar)
-    # centre the measured points (a change of world origin) to keep the moment sums well scaled
-    origin = (scalar[:, None, :] @ measured)[:, 0] / np.maximum(scalar.sum(axis=1), 1e-300)[:, None]
-    moments = point_moments(body_points, measured - origin[:, None], weights)
-    local = translation - origin
-    iterations = 0
-    deviation = np.abs(weights - scalar[..., None, None] * np.eye(3)).max(axis=(-1, -2))
-    if np.any(deviation > 1e-12 * scalar):
-        # anisotropic weights: the closed form is only the starting point
-        rotation, local, normal, iterations = newton_refine(moments, rotation, local)
-    else:
-        normal = normal_and_gradient(moments, rotation, local)[0]
-    residual = measured - body_points @ np.swapaxes(rotation, 1, 2) - translation[:, None]
-    residual = np.where(mask[..., None], residual, 0.0)
-    chi2 = np.sum(residual * (weights @ residual[..., None])[..., 0], axis=(1, 2))
-    rms = np.sqrt(np.sum(residual ** 2, axis=(1, 2)) / np.maximum(mask.sum(axis=1), 1))
-    return rotation, local + origin, normal, rms, chi2, spread_ratios(body_points, scalar), iterations
+def _residuals(body_points, measured, weights, mask, rotation, translation):
+    """RMS residual (n,) mm and chi2 = sum r^T W r (n,) of n fits (stacks as in :func:`_fit_chunk`)."""
+    residual = measured - np.einsum("ijn,jpn->ipn", rotation, body_points) - translation[:, None]
+    residual = np.where(mask, residual, 0.0)
+    rms = np.sqrt(np.sum(residual * residual, axis=(0, 1)) / np.maximum(mask.sum(axis=0), 1))
+    return rms, np.sum(residual * _sym_matvec(weights, residual), axis=(0, 1))
 
 
-def _flat_source(array, batch_shape, tail):
-    """An array broadcastable to batch_shape + tail as (rows, *tail) and the batch shape of its rows.
+def _fit_chunk(body_points, measured, weights, mask):
+    """Fit n poses: body_points, measured (3, P, n) mm; weights (6, P, n) 1/mm^2, the entries
+    _SYM_PAIRS of each S^-1; mask (P, n) bool.
 
-    Broadcast (size-1) batch axes are not expanded, so shared body points or covariances are not
-    copied once per trial.
+    Returns rotation (3, 3, n), translation (3, n) mm, the normal matrix blocks (weight_sum,
+    normal_tr, normal_rr) each (3, 3, n), rms (n,) mm, chi2 (n,), spread ratio (n,) and iterations (n,).
     """
-    if array is None:
-        return None
-    a = np.asarray(array)
-    a = a.reshape((1,) * (len(batch_shape) + len(tail) - a.ndim) + a.shape)
+    weights = np.where(mask, weights, 0.0)
+    body_points = np.where(mask, body_points, 0.0)
+    measured = np.where(mask, measured, 0.0)
+    scalar = (weights[0] + weights[1] + weights[2]) / 3
+    rotation, translation, origin = _kabsch(body_points, measured, scalar)
+    # centre the measured points (a change of world origin) to keep the moment sums well scaled
+    measured = measured - origin[:, None]
+    moments = point_moments(body_points, measured, weights)
+    local = translation - origin
+    n = mask.shape[-1]
+    deviation = np.abs(weights - scalar * np.array([1.0, 1, 1, 0, 0, 0])[:, None, None]).max(axis=0)
+    anisotropic = np.any(deviation > 1e-12 * scalar, axis=0)
+    normal_tr, normal_rr, iterations = np.empty((3, 3, n)), np.empty((3, 3, n)), np.zeros(n, dtype=int)
+    for fits, refine in ((np.flatnonzero(~anisotropic), False), (np.flatnonzero(anisotropic), True)):
+        if not fits.size:
+            continue
+        part = moments if fits.size == n else moments.take(fits)
+        if refine:  # anisotropic weights: the closed form is only the starting point
+            rotation[..., fits], local[:, fits], normal_tr[..., fits], normal_rr[..., fits], iterations[fits] = \
+                newton_refine(part, _pick(rotation, fits), _pick(local, fits))
+        else:
+            normal_tr[..., fits], normal_rr[..., fits] = normal_and_gradient(part, _pick(rotation, fits), _pick(local, fits))[:2]
+    rms, chi2 = _residuals(body_points, measured, weights, mask, rotation, local)
+    return (rotation, local + origin, (moments.weight_sum, normal_tr, normal_rr), rms, chi2,
+            spread_ratios(body_points, scalar), iterations)
+
+
+def _body_source(body_points, batch_shape, n_pts):
+    """Body points broadcastable to batch_shape + (P, 3) as a source of :func:`_columns`: (3, P, rows).
+
+    Broadcast (size-1) batch axes are not expanded, so shared body points (and covariances, see
+    :func:`_weight_source`) are not copied once per trial.
+    """
+    a = np.asarray(body_points)
+    a = a.reshape((1,) * (len(batch_shape) + 2 - a.ndim) + a.shape)
     own = a.shape[:len(batch_shape)]
-    return np.ascontiguousarray(a).reshape((-1,) + a.shape[len(batch_shape):]), own
+    return np.ascontiguousarray(np.broadcast_to(a, own + (n_pts, 3)).reshape(-1, n_pts, 3).transpose(2, 1, 0)), own
 
 
-def _gather(source, batch_shape, index, tail):
-    """Rows ``index`` (flat over batch_shape) of a source from :func:`_flat_source`, (n, *tail)."""
-    if source is None:
-        return None
-    flat, own = source
+def _weight_source(covariance, batch_shape, n_pts):
+    """Landmark weights S^-1 as a source of :func:`_columns`: (6, P, rows), the entries _SYM_PAIRS."""
+    if covariance is None:
+        unit = np.array([1.0, 1, 1, 0, 0, 0])[:, None, None]
+        return np.broadcast_to(unit, (6, n_pts, 1)), (1,) * len(batch_shape)
+    c = np.asarray(covariance)
+    c = c.reshape((1,) * (len(batch_shape) + 3 - c.ndim) + c.shape)
+    own = c.shape[:len(batch_shape)]
+    with np.errstate(all="ignore"):  # unused points may carry any covariance; they get weight 0
+        inverse = invert_covariances(c.reshape((-1,) + c.shape[len(batch_shape):]))
+    return np.ascontiguousarray(np.stack([inverse[..., i, j] for i, j in _SYM_PAIRS]).transpose(0, 2, 1)), own
+
+
+def _columns(source, batch_shape, start, stop):
+    """Fits ``start:stop`` (flat over batch_shape) of a source, as (..., stop - start) on the last axis."""
+    values, own = source
     if own == tuple(batch_shape):
-        rows = index
-    else:
-        parts = np.unravel_index(index, batch_shape) if batch_shape else ()
-        rows = np.ravel_multi_index(tuple(np.where(o == 1, 0, u) for o, u in zip(own, parts)), own) if own else \
-            np.zeros(len(index), dtype=int)
-    return np.broadcast_to(flat[rows], (len(index),) + tuple(tail))
+        return values[..., start:stop]
+    if values.shape[-1] == 1:
+        return np.broadcast_to(values, values.shape[:-1] + (stop - start,))
+    parts = np.unravel_index(np.arange(start, stop), batch_shape)
+    rows = np.ravel_multi_index(tuple(np.where(o == 1, 0, u) for o, u in zip(own, parts)), own)
+    return np.take(values, rows, axis=-1)
 
 
 def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndarray | None = None,
@@ -325,8 +518,8 @@ def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndar
     """Weighted least-squares rigid poses of bodies from their landmarks, with covariance.
 
     Starts from the closed-form Kabsch/Umeyama fit with scalar weights ``trace(S^-1)/3`` and,
-    when the covariances are not isotropic, refines by Newton's method on SO(3) x R^3 with the
-    full weights. The covariance is ``(J^T S^-1 J)^-1`` at the solution: the linearised
+    when a fit's covariances are not isotropic, refines it by Newton's method on SO(3) x R^3
+    with the full weights. The covariance is ``(J^T S^-1 J)^-1`` at the solution: the linearised
     propagation of the landmark covariances (see also :mod:`geometry.uncertainty`). Work is done
     in chunks of CHUNK_FITS fits so that temporaries stay small.
 
@@ -361,34 +554,64 @@ def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndar
     out = [np.empty((total, 3, 3)), np.empty((total, 3)), np.empty((total, 6, 6)),
            np.empty(total), np.empty(total), np.empty(total)]
     iterations = np.zeros(total, dtype=int)
-    sources = [_flat_source(a, batch, tail) for a, tail in
-               ((body, (n_pts, 3)), (measured, (n_pts, 3)), (cov, (n_pts, 3, 3)), (mask, (n_pts,)))]
-    for start in range(0, total, CHUNK_FITS):
-        index = np.arange(start, min(start + CHUNK_FITS, total))
-        part = _fit_chunk(*(_gather(src, batch, index, tail) for src, tail in
-                            zip(sources, ((n_pts, 3), (n_pts, 3), (n_pts, 3, 3), (n_pts,)))))
-        for target, value in zip(out, part[:6]):
-            target[index] = value
-        iterations[index] = part[6]
     n_points = mask.reshape(total, n_pts).sum(axis=1)
-    return _assemble(*out, n_points, iterations, batch, collinear_ratio)
+    body_source = _body_source(body, batch, n_pts)
+    weight_source = _weight_source(cov, batch, n_pts)
+    flat_measured, flat_mask = measured.reshape(total, n_pts, 3), mask.reshape(total, n_pts)
+    for start in range(0, total, CHUNK_FITS):
+        stop = min(start + CHUNK_FITS, total)
+        rotation, translation, blocks, rms, chi2, ratio, iters = _fit_chunk(
+            _columns(body_source, batch, start, stop), np.ascontiguousarray(flat_measured[start:stop].transpose(2, 1, 0)),
+            _columns(weight_source, batch, start, stop), np.ascontiguousarray(flat_mask[start:stop].T))
+        status = _status(iters, ratio, n_points[start:stop], collinear_ratio)
+        out[0][start:stop], out[1][start:stop] = rotation.transpose(2, 0, 1), translation.T
+        out[2][start:stop] = _pose_covariances(*blocks, status)
+        out[3][start:stop], out[4][start:stop], out[5][start:stop] = rms, chi2, ratio
+        iterations[start:stop] = iters
+    status = _status(iterations, out[5], n_points, collinear_ratio)
+    good = status != FitStatus.TOO_FEW
+    rotation = np.where(good[:, None, None], out[0], np.nan)
+    translation = np.where(good[:, None], out[1], np.nan)
+    shape = lambda a, tail=(): a.reshape(batch + tail)  # noqa: E731
+    return PoseFit(shape(rotation, (3, 3)), shape(translation, (3,)), shape(out[2], (6, 6)),
+                   shape(out[3]), shape(out[4]), shape(n_points), shape(out[5]), shape(status),
+                   int(np.max(np.abs(iterations))) if total else 0)
 
 
-def _assemble(rotation, translation, normal, rms, chi2, ratio, n_points, iterations, batch, collinear_ratio):
-    status = np.full(len(rotation), int(FitStatus.OK))
+def _status(iterations, ratio, n_points, collinear_ratio):
+    """FitStatus codes (n,) from the Newton iterations, spread ratios and point counts of n fits."""
+    status = np.full(len(ratio), int(FitStatus.OK))
     status[iterations < 0] = int(FitStatus.NOT_CONVERGED)
     status[ratio < collinear_ratio] = int(FitStatus.COLLINEAR)
     status[n_points < 3] = int(FitStatus.TOO_FEW)
-    covariance = np.full_like(normal, np.nan)
-    good = status != FitStatus.TOO_FEW
-    weak = status == FitStatus.COLLINEAR  # exactly collinear points: singular normal matrix
-    covariance[good] = np.linalg.inv(np.where(weak[:, None, None], regularised(normal), normal)[good])
-    rotation = np.where(good[:, None, None], rotation, np.nan)
-    translation = np.where(good[:, None], translation, np.nan)
-    shape = lambda a, tail=(): a.reshape(batch + tail)  # noqa: E731
-    return PoseFit(shape(rotation, (3, 3)), shape(translation, (3,)), shape(covariance, (6, 6)),
-                   shape(rms), shape(chi2), shape(n_points), shape(ratio), shape(status),
-                   int(np.max(np.abs(iterations))) if len(iterations) else 0)
+    return status
+
+
+def _blocks_to_matrices(top_left, top_right, bottom_right):
+    """(n, 6, 6) symmetric matrices from their blocks (3, 3, n)."""
+    top = np.concatenate([top_left, top_right], axis=1)
+    bottom = np.concatenate([top_right.swapaxes(0, 1), bottom_right], axis=1)
+    return np.concatenate([top, bottom], axis=0).transpose(2, 0, 1)
+
+
+def _pose_covariances(weight_sum, normal_tr, normal_rr, status):
+    """Inverse normal matrices (n, 6, 6), by blocks (Schur complement of the translation block).
+
+    COLLINEAR fits (nearly singular normal matrix) are inverted whole after :func:`regularised`;
+    TOO_FEW fits get NaN.
+    """
+    with np.errstate(all="ignore"):  # TOO_FEW fits may have singular blocks; they are overwritten
+        inv_a = _inverse(weight_sum)
+        z = _mul(inv_a, normal_tr)                                                      # A^-1 B
+        cov_rr = _inverse(normal_rr - np.einsum("kin,kjn->ijn", normal_tr, z))          # (C - B^T A^-1 B)^-1
+        cov_tr = -_mul(z, cov_rr)
+        covariance = _blocks_to_matrices(inv_a - _mul(cov_tr, z.swapaxes(0, 1)), cov_tr, cov_rr)
+    weak = np.flatnonzero(status == FitStatus.COLLINEAR)
+    if weak.size:
+        normal = _blocks_to_matrices(*(_pick(block, weak) for block in (weight_sum, normal_tr, normal_rr)))
+        covariance[weak] = np.linalg.inv(regularised(normal))
+    covariance[status == FitStatus.TOO_FEW] = np.nan
+    return covariance
 
 
 def pose_errors(rotation, translation, reference_rotation, reference_translation) -> np.ndarray:
