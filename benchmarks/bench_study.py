@@ -7,7 +7,7 @@ with 2 local worker processes. Per-stage time of one trial and the share inside 
 Baseline (naive chain): each trial rebuilds the model, makes its noisy landmarks and fits its poses
 in Python loops over landmarks, steps and bodies, and solves both LPs with a cold
 ``scipy.optimize.linprog(method="highs")``.
-Truth: postures/flexion.csv steps 0..1; noise on the 3-D landmarks, sigma 0.1 mm and 4 mm.
+Truth: postures/consistent_small.csv (the study default); noise on the 3-D landmarks, sigma 0.1 mm and 4 mm.
 Run: .venv/bin/python benchmarks/bench_study.py
 """
 
@@ -23,8 +23,8 @@ from scipy.optimize import linprog
 from geometry.pose import fit_poses
 from solve.lp.highs import HighsSolver, Solution
 from spinal.config import load_config
-from spinal.study import StudyModel, build_spec, chain_metrics, fit_trials, geometry_metrics, measure, trial_chunk, \
-    worker_context
+from spinal.study import (StudyModel, build_spec, chain_metrics, fit_trials, geometry_metrics, measure, start_basis,
+                          trial_chunk, worker_context)
 from spinal.study_exec import StudyPlan, execute, trial_seed_sequences
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,6 +96,7 @@ class TimedSolver(HighsSolver):
 def stage_times(spec, n=60):
     """Median time per stage of one trial (ms) and the share inside HiGHS, over n trials at sigma 0.1."""
     ctx = worker_context(spec)
+    start_basis(ctx, 0.1)                       # as trial_chunk does
     model = ctx.model
     model.upright_solver, model.deformed_solver = TimedSolver(model.upright_solver), TimedSolver(model.deformed_solver)
     model.lp.solver = model.deformed_solver
@@ -134,7 +135,8 @@ def throughput(spec, workers, trials, dask=False):
 
 
 def main():
-    spec = build_spec(load_config(SAMPLE / "run.toml"), SAMPLE / "postures" / "flexion.csv", 1, "landmarks")
+    spec = build_spec(load_config(SAMPLE / "run.toml"), SAMPLE / "postures" / "consistent_small.csv", None,
+                      "landmarks")
     worker_context(spec)
     per = stage_times(spec)
     total = sum(v for k, v in per.items() if k != "HiGHS")

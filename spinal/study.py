@@ -51,6 +51,7 @@ DEFAULT_TOLERANCE = 1e-3           # largest slack / scale below which the defor
 QUANTILES = (0.05, 0.5, 0.95)
 FD_STEP_MM, FD_STEP_RAD = 1e-3, 1e-5   # central differences of the structural analysis
 SAMPLED_TRIALS = 3                 # trials per sigma logged in full to the recording
+REFERENCE_ENTROPY = 20_261_213     # root of the reference trial's seed (start basis of the deformed LP)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -96,6 +97,15 @@ class PinnedBasisSolver(HighsSolver):
     def pin(self) -> None:
         """Keep the basis of the last optimal solve as the start of every later solve."""
         self._pinned = (self._basis, self._shape)
+
+    @property
+    def pinned(self):
+        """The start basis of every solve (opaque; None = the last basis, as HighsSolver)."""
+        return self._pinned
+
+    @pinned.setter
+    def pinned(self, state) -> None:
+        self._pinned = state
 
     def solve(self, lp, *, names: bool = False):
         if self._pinned is not None:
@@ -147,7 +157,7 @@ class TrialContext:
     moment_scale_Nmm: float                # largest equilibrant moment about a primary node
     total_force_scale_N: float             # sum over bodies of |equilibrant force|
     total_moment_scale_Nmm: float
-    extra: dict = field(default_factory=dict)
+    deformed_start: dict = field(default_factory=dict)    # sigma -> pinned basis of the deformed LP
 
 
 _CONTEXTS: dict[str, TrialContext] = {}
@@ -290,9 +300,37 @@ def chain_metrics(ctx: TrialContext, result: ChainResult) -> dict:
     return row
 
 
+def reference_seed(sigma_mm: float) -> np.random.SeedSequence:
+    """Seed of the reference trial of a sigma: a function of sigma only (its float64 bits)."""
+    bits = int.from_bytes(np.float64(sigma_mm).tobytes(), "little")
+    return np.random.SeedSequence(REFERENCE_ENTROPY, spawn_key=(bits,))
+
+
+def start_basis(ctx: TrialContext, sigma_mm: float) -> None:
+    """Start the deformed LP of every trial at this sigma from the optimal basis of one reference trial.
+
+    The truth's basis has (for a self-consistent truth) no slack column in it, and a noisy trial
+    needs a slack on nearly every equation: starting from a noisy reference saves about a third of
+    the deformed LP's dual-simplex iterations (bench_study). The reference depends on (spec, sigma)
+    only, so results stay independent of how trials are spread over workers. The upright LP keeps
+    the truth's basis (a noisy one does not help it).
+    """
+    solver = ctx.model.deformed_solver
+    if sigma_mm not in ctx.deformed_start:
+        solver.pinned = ctx.deformed_start.setdefault("truth", solver.pinned)
+        measured, covariance = measure(ctx, sigma_mm, [reference_seed(sigma_mm)])
+        positions, rotations = fit_trials(ctx, measured, covariance)
+        result = ctx.model.run(positions[0], rotations[0], ctx.spec.flexion_fraction, tables=False)
+        if result.deformed.status == "optimal":
+            solver.pin()
+        ctx.deformed_start[sigma_mm] = solver.pinned
+    solver.pinned = ctx.deformed_start[sigma_mm]
+
+
 def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
     """Rows (one per trial) of a chunk at one sigma; the function ``spinal.study_exec`` runs."""
     ctx = worker_context(spec)
+    start_basis(ctx, sigma_mm)
     trials, seeds = list(trials), list(seeds)
     measured, covariance = measure(ctx, sigma_mm, seeds)
     positions, rotations = fit_trials(ctx, measured, covariance)
@@ -311,6 +349,7 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
 def sampled_trial(spec: StudySpec, sigma_mm: float, seed: np.random.SeedSequence):
     """Measured landmarks (S, L, 3), poses and the chain result of one trial (for the recording)."""
     ctx = worker_context(spec)
+    start_basis(ctx, sigma_mm)
     measured, covariance = measure(ctx, sigma_mm, [seed])
     positions, rotations = fit_trials(ctx, measured, covariance)
     return measured[0], positions[0], rotations[0], ctx.model.run(positions[0], rotations[0],
