@@ -226,37 +226,45 @@ class _Moments:
 
     weight_sum[k, l] = sum_p W_p[k, l];  weight_body[k, l, x] = sum_p W_p[k, l] b_p[x]
     weight_body2[k, 3 l + x, z] = sum_p W_p[k, l] b_p[x] b_p[z]
-    weighted_y[k] = sum_p (W_p y_p)[k];  body_weighted_y[x, k] = sum_p b_p[x] (W_p y_p)[k]
     trace_body2[x, z] = sum_p tr(W_p) b_p[x] b_p[z];  body2_weight[k, l] = sum_p |b_p|^2 W_p[k, l]
+    weighted_y[k] = sum_p (W_p y_p)[k];  body_weighted_y[x, k] = sum_p b_p[x] (W_p y_p)[k]
     """
 
     weight_sum: np.ndarray
     weight_body: np.ndarray
     weight_body2: np.ndarray
-    weighted_y: np.ndarray
-    body_weighted_y: np.ndarray
     trace_body2: np.ndarray
     body2_weight: np.ndarray
+    weighted_y: np.ndarray
+    body_weighted_y: np.ndarray
 
     def take(self, index: np.ndarray) -> "_Moments":
         """The moments of the fits ``index`` only."""
         return _Moments(*(_pick(getattr(self, f), index) for f in self.__dataclass_fields__))
 
 
-def point_moments(body_points: np.ndarray, measured: np.ndarray, weights: np.ndarray) -> _Moments:
-    """Pose-independent moments of n fits: body_points, measured (3, P, n) mm, weights (6, P, n) 1/mm^2.
+def body_moments(body_points: np.ndarray, weights: np.ndarray) -> tuple:
+    """The moments of :class:`_Moments` that do not depend on the measured points, in its field order.
 
-    ``weights`` holds the 6 entries of each symmetric W_p (order _SYM_PAIRS), 0 for unused points.
+    body_points (3, P, n) mm; weights (6, P, n) 1/mm^2: the entries _SYM_PAIRS of each W_p, 0 for
+    unused points.
     """
     body2 = np.stack([body_points[i] * body_points[j] for i, j in _SYM_PAIRS])
-    wy = _sym_matvec(weights, measured)
     second = np.einsum("kpn,xpn->kxn", weights, body2)[_SYM_INDEX][:, :, _SYM_INDEX]  # [k, l, x, z]
     trace_body2 = second[0, 0] + second[1, 1] + second[2, 2]
     body2_weight = second[:, :, 0, 0] + second[:, :, 1, 1] + second[:, :, 2, 2]
-    n = measured.shape[-1]
-    return _Moments(_full(weights.sum(axis=1)), _full(np.einsum("kpn,xpn->kxn", weights, body_points)),
-                    np.ascontiguousarray(second).reshape(3, 9, 3, n), wy.sum(axis=1),
-                    np.einsum("xpn,kpn->xkn", body_points, wy), trace_body2, body2_weight)
+    return (_full(weights.sum(axis=1)), _full(np.einsum("kpn,xpn->kxn", weights, body_points)),
+            np.ascontiguousarray(second).reshape(3, 9, 3, body_points.shape[-1]), trace_body2, body2_weight)
+
+
+def point_moments(body_points: np.ndarray, measured: np.ndarray, weights: np.ndarray, static=None) -> _Moments:
+    """Pose-independent moments of n fits: body_points, measured (3, P, n) mm, weights (6, P, n) 1/mm^2.
+
+    ``static``: :func:`body_moments` of these fits when already known.
+    """
+    wy = _sym_matvec(weights, measured)
+    static = body_moments(body_points, weights) if static is None else static
+    return _Moments(*static, wy.sum(axis=1), np.einsum("xpn,kpn->xkn", body_points, wy))
 
 
 def normal_and_gradient(moments: _Moments, rotation: np.ndarray, translation: np.ndarray):
@@ -335,27 +343,29 @@ def newton_refine(moments: _Moments, rotation: np.ndarray, translation: np.ndarr
     (3, 3, n) at the solution (from each fit's last iteration) and the iterations taken per fit
     (n,), -MAX_ITERATIONS for a fit that did not meet the tolerance.
     """
-    rotation, translation = rotation.copy(), translation.copy()
     n = rotation.shape[-1]
+    rotation, translation = rotation.copy(), translation.copy()
     normal_tr, normal_rr = np.empty((3, 3, n)), np.empty((3, 3, n))
     iterations = np.full(n, -MAX_ITERATIONS)
-    active, part = np.arange(n), moments
+    active, part, rot, tra = np.arange(n), moments, rotation, translation
     for iteration in range(1, MAX_ITERATIONS + 1):
-        rot, tra = _pick(rotation, active), _pick(translation, active)
         b_tr, b_rr, grad_t, grad_r, extra = normal_and_gradient(part, rot, tra)
         step_t, step_r = _newton_step(part.weight_sum, b_tr, b_rr + extra, grad_t, grad_r)
-        translation[:, active] = tra + step_t
-        rotation[..., active] = _exp_left(step_r, rot)
+        tra, rot = tra + step_t, _exp_left(step_r, rot)
         # the normal matrix of this iteration: the last step changes it by ~1e-7 relative
         done = (np.abs(step_t).max(axis=0) < STEP_TOLERANCE_MM) & (np.abs(step_r).max(axis=0) < STEP_TOLERANCE_RAD)
+        if not done.any():
+            continue
         finished = active[done]
-        normal_tr[..., finished], normal_rr[..., finished] = b_tr[..., done], b_rr[..., done]
+        for target, value in ((rotation, rot), (translation, tra), (normal_tr, b_tr), (normal_rr, b_rr)):
+            target[..., finished] = value[..., done]
         iterations[finished] = iteration
-        if done.all():
+        keep = np.flatnonzero(~done)
+        if not keep.size:
             return rotation, translation, normal_tr, normal_rr, iterations
-        active, part = active[~done], part.take(np.flatnonzero(~done))
-    normal_tr[..., active], normal_rr[..., active] = normal_and_gradient(part, _pick(rotation, active),
-                                                                         _pick(translation, active))[:2]
+        active, part, rot, tra = active[keep], part.take(keep), _pick(rot, keep), _pick(tra, keep)
+    rotation[..., active], translation[:, active] = rot, tra
+    normal_tr[..., active], normal_rr[..., active] = normal_and_gradient(part, rot, tra)[:2]
     return rotation, translation, normal_tr, normal_rr, iterations
 
 
@@ -442,38 +452,57 @@ def _residuals(body_points, measured, weights, mask, rotation, translation):
     return rms, np.sum(residual * _sym_matvec(weights, residual), axis=(0, 1))
 
 
-def _fit_chunk(body_points, measured, weights, mask):
+def _anisotropic(weights, scalar):
+    """True for the fits (n,) with a point whose weight is not a multiple of the identity.
+
+    weights (6, P, n) 1/mm^2 (entries _SYM_PAIRS); scalar (P, n) their trace / 3.
+    """
+    deviation = np.maximum(np.abs(weights[:3] - scalar).max(axis=0), np.abs(weights[3:]).max(axis=0))
+    return np.any(deviation > 1e-12 * scalar, axis=0)
+
+
+def _fit_chunk(body_points, measured, weights, mask, pairs):
     """Fit n poses: body_points, measured (3, P, n) mm; weights (6, P, n) 1/mm^2, the entries
-    _SYM_PAIRS of each S^-1; mask (P, n) bool.
+    _SYM_PAIRS of each S^-1; mask (P, n) bool; pairs (n,) int, the index of each fit's pair of
+    (body points, weights) rows: when every point is used, what depends on these alone (moments,
+    isotropy, spread) is computed once per distinct pair.
 
     Returns rotation (3, 3, n), translation (3, n) mm, the normal matrix blocks (weight_sum,
     normal_tr, normal_rr) each (3, 3, n), rms (n,) mm, chi2 (n,), spread ratio (n,) and iterations (n,).
     """
-    weights = np.where(mask, weights, 0.0)
-    body_points = np.where(mask, body_points, 0.0)
-    measured = np.where(mask, measured, 0.0)
+    n = mask.shape[-1]
+    all_used = bool(mask.all())
+    if not all_used:
+        weights = np.where(mask, weights, 0.0)
+        body_points = np.where(mask, body_points, 0.0)
+        measured = np.where(mask, measured, 0.0)
     scalar = (weights[0] + weights[1] + weights[2]) / 3
     rotation, translation, origin = _kabsch(body_points, measured, scalar)
     # centre the measured points (a change of world origin) to keep the moment sums well scaled
     measured = measured - origin[:, None]
-    moments = point_moments(body_points, measured, weights)
+    _, first, inverse = np.unique(pairs, return_index=True, return_inverse=True) if all_used else (0, pairs, 0)
+    if len(first) <= n // 2:
+        body_1, weights_1, scalar_1 = _pick(body_points, first), _pick(weights, first), _pick(scalar, first)
+        static = tuple(_pick(m, inverse) for m in body_moments(body_1, weights_1))
+        anisotropic, ratio = _anisotropic(weights_1, scalar_1)[inverse], spread_ratios(body_1, scalar_1)[inverse]
+    else:
+        static = body_moments(body_points, weights)
+        anisotropic, ratio = _anisotropic(weights, scalar), spread_ratios(body_points, scalar)
+    moments = point_moments(body_points, measured, weights, static)
     local = translation - origin
-    n = mask.shape[-1]
-    deviation = np.abs(weights - scalar * np.array([1.0, 1, 1, 0, 0, 0])[:, None, None]).max(axis=0)
-    anisotropic = np.any(deviation > 1e-12 * scalar, axis=0)
     normal_tr, normal_rr, iterations = np.empty((3, 3, n)), np.empty((3, 3, n)), np.zeros(n, dtype=int)
     for fits, refine in ((np.flatnonzero(~anisotropic), False), (np.flatnonzero(anisotropic), True)):
         if not fits.size:
             continue
-        part = moments if fits.size == n else moments.take(fits)
+        part, rot, loc = (moments, rotation, local) if fits.size == n else \
+            (moments.take(fits), _pick(rotation, fits), _pick(local, fits))
         if refine:  # anisotropic weights: the closed form is only the starting point
-            rotation[..., fits], local[:, fits], normal_tr[..., fits], normal_rr[..., fits], iterations[fits] = \
-                newton_refine(part, _pick(rotation, fits), _pick(local, fits))
+            rot, loc, normal_tr[..., fits], normal_rr[..., fits], iterations[fits] = newton_refine(part, rot, loc)
+            rotation[..., fits], local[:, fits] = rot, loc
         else:
-            normal_tr[..., fits], normal_rr[..., fits] = normal_and_gradient(part, _pick(rotation, fits), _pick(local, fits))[:2]
+            normal_tr[..., fits], normal_rr[..., fits] = normal_and_gradient(part, rot, loc)[:2]
     rms, chi2 = _residuals(body_points, measured, weights, mask, rotation, local)
-    return (rotation, local + origin, (moments.weight_sum, normal_tr, normal_rr), rms, chi2,
-            spread_ratios(body_points, scalar), iterations)
+    return rotation, local + origin, (moments.weight_sum, normal_tr, normal_rr), rms, chi2, ratio, iterations
 
 
 def _body_source(body_points, batch_shape, n_pts):
@@ -502,15 +531,16 @@ def _weight_source(covariance, batch_shape, n_pts):
 
 
 def _columns(source, batch_shape, start, stop):
-    """Fits ``start:stop`` (flat over batch_shape) of a source, as (..., stop - start) on the last axis."""
+    """Fits ``start:stop`` (flat over batch_shape) of a source, as (..., stop - start) on the last
+    axis, and the source row of each fit (stop - start,)."""
     values, own = source
     if own == tuple(batch_shape):
-        return values[..., start:stop]
+        return values[..., start:stop], np.arange(start, stop)
     if values.shape[-1] == 1:
-        return np.broadcast_to(values, values.shape[:-1] + (stop - start,))
+        return np.broadcast_to(values, values.shape[:-1] + (stop - start,)), np.zeros(stop - start, dtype=int)
     parts = np.unravel_index(np.arange(start, stop), batch_shape)
     rows = np.ravel_multi_index(tuple(np.where(o == 1, 0, u) for o, u in zip(own, parts)), own)
-    return np.take(values, rows, axis=-1)
+    return np.take(values, rows, axis=-1), rows
 
 
 def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndarray | None = None,
@@ -560,9 +590,11 @@ def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndar
     flat_measured, flat_mask = measured.reshape(total, n_pts, 3), mask.reshape(total, n_pts)
     for start in range(0, total, CHUNK_FITS):
         stop = min(start + CHUNK_FITS, total)
+        (body_part, body_rows), (weight_part, weight_rows) = (_columns(src, batch, start, stop)
+                                                              for src in (body_source, weight_source))
         rotation, translation, blocks, rms, chi2, ratio, iters = _fit_chunk(
-            _columns(body_source, batch, start, stop), np.ascontiguousarray(flat_measured[start:stop].transpose(2, 1, 0)),
-            _columns(weight_source, batch, start, stop), np.ascontiguousarray(flat_mask[start:stop].T))
+            body_part, np.ascontiguousarray(flat_measured[start:stop].transpose(2, 1, 0)), weight_part,
+            np.ascontiguousarray(flat_mask[start:stop].T), body_rows * weight_source[0].shape[-1] + weight_rows)
         status = _status(iters, ratio, n_points[start:stop], collinear_ratio)
         out[0][start:stop], out[1][start:stop] = rotation.transpose(2, 0, 1), translation.T
         out[2][start:stop] = _pose_covariances(*blocks, status)
