@@ -268,6 +268,7 @@ def geometry_metrics(ctx: TrialContext, measured, positions, rotations) -> dict[
 
 def chain_metrics(ctx: TrialContext, result: ChainResult) -> dict:
     """Force, slack and feasibility metrics of one trial's chain run against the truth's."""
+    # applied forces of the structural analysis (MJJ1 lines 561-569), final posture, against the truth's
     applied = result.structural.applied_total[ctx.applied_rows] - ctx.truth.structural.applied_total[ctx.applied_rows]
     force_error, moment_error = np.linalg.norm(applied[:, :3], axis=1), np.linalg.norm(applied[:, 3:], axis=1)
     row = {"applied_force_rms_error_N": float(np.sqrt(np.mean(force_error ** 2))),
@@ -276,6 +277,7 @@ def chain_metrics(ctx: TrialContext, result: ChainResult) -> dict:
            "applied_moment_max_error_Nmm": float(moment_error.max())}
     deformed = result.deformed
     optimal = deformed.status == "optimal" and result.upright.status == "optimal"
+    # thesis 10.5: the slack of each equation is the wrench the model is missing to close that body
     slack = np.abs(deformed.slack.reshape(-1, 6)) if optimal else np.full((1, 6), np.nan)
     largest_f, largest_m = float(slack[:, :3].max()), float(slack[:, 3:].max())
     total_f = float(np.linalg.norm(slack[:, :3], axis=1).sum())
