@@ -128,3 +128,20 @@ def test_killed_study_resumes_with_every_trial_exactly_once(tmp_path):
     assert sorted(trials["trial"].unique()) == list(range(40))
     timings = json.loads((out / "timings.json").read_text())
     assert timings[-1]["trials_run"] == 80 - 4 * done      # the second run did only what was missing
+
+
+@pytest.mark.parametrize("defect, expected", [
+    (lambda f: f.drop(columns=["qw"]), "qw"),                                   # a column missing
+    (lambda f: f[~((f["step"] == 1) & (f["body"] == "L3"))], "L3"),             # a body missing at step 1
+    (lambda f: f.assign(X_mm=f["X_mm"].astype(object).where(f.index != 5, "abc")), "X_mm"),   # not a number
+    (lambda f: f[f["step"] == 0], "step"),                                      # no deformed step
+])
+def test_malformed_truth_file_exit_2_naming_file_and_column(tmp_path, capsys, defect, expected):
+    good = pd.read_csv(FLEXION, comment="#")
+    path = tmp_path / "truth.csv"
+    defect(good[good["step"] <= 1]).to_csv(path, index=False)
+    out = tmp_path / "out"
+    status = cli(["study", str(CONFIG), "--truth", str(path), "--sigma-mm", "0.1", "--trials", "2", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and "truth.csv" in err and expected in err, err
+    assert not out.exists()
