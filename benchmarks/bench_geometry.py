@@ -4,7 +4,10 @@ Batched ``geometry.pose.fit_poses`` (one call for all 85,000 fits, with 6x6 cova
 naive loop (one call per vertebra and posture and trial, timed on a subset and scaled per fit) and
 a loop over the 17 vertebrae (each call batched over postures x trials), all in this run.
 Landmark covariances are stereo-like (depth ~10x weaker, tilted): the anisotropic case needs
-Newton iterations; the isotropic case is the closed-form Kabsch/Umeyama fit alone.
+Newton iterations; the isotropic case is the closed-form Kabsch/Umeyama fit alone. The
+covariances are per vertebra and posture, shared by the trials (broadcast), so the batched fit
+computes what depends on body points and weights alone once per pair; the same fits with the
+covariances expanded to one copy per trial (no sharing) are timed too.
 """
 
 import os
@@ -66,13 +69,19 @@ def main():
         loop, _ = timed(lambda: [fit_poses(flat_b[i], flat_m[i][None], flat_c[i][None]) for i in picks])
         loop_total = loop / LOOP_SAMPLE * n_fits
         per_vertebra, _ = timed(lambda: [fit_poses(body[v], measured[:, :, v], cov[:, v]) for v in range(VERTEBRAE)])
+        expanded_cov = np.ascontiguousarray(np.broadcast_to(cov, measured.shape + (3,)))
+        expanded, fit_x = timed(lambda: fit_poses(body, measured, expanded_cov), repeats=2)
+        del expanded_cov
+        same = np.max(np.abs(fit_x.rotation - fit.rotation))
         print(f"{label}: {n_fits} fits ({VERTEBRAE} vertebrae x {POSTURES} postures x {TRIALS} trials), "
               f"Newton iterations {fit.iterations}")
         print(f"  batched: {batched:.3f} s ({batched / n_fits * 1e6:.1f} us per fit)")
         print(f"  per-fit loop (one call per vertebra, posture, trial): {loop / LOOP_SAMPLE * 1e6:.0f} us per fit "
               f"(timed on {LOOP_SAMPLE}), {loop_total:.1f} s for all")
         print(f"  loop over the {VERTEBRAE} vertebrae (each call batched over postures x trials): {per_vertebra:.3f} s")
-        print(f"  (best of 3 batched runs; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+        print(f"  batched with the covariances expanded per trial (nothing shared): {expanded:.3f} s "
+              f"(rotations equal to the shared run within {same:.1e})")
+        print(f"  (best of 3 batched runs, 2 expanded; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
         print(f"  ratio per-fit loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
               f"{'met' if batched < 1.0 else 'not met'}")
 

@@ -87,7 +87,12 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _cofactors(m: np.ndarray) -> np.ndarray:
     """Cofactor matrices of (3, 3, n) stacks (rows: cross products of the other two rows)."""
-    return np.stack([_cross(m[1], m[2]), _cross(m[2], m[0]), _cross(m[0], m[1])])
+    cof = np.empty(m.shape)
+    for i in range(3):
+        a, b = m[(i + 1) % 3], m[(i + 2) % 3]
+        for j in range(3):
+            cof[i, j] = a[(j + 1) % 3] * b[(j + 2) % 3] - a[(j + 2) % 3] * b[(j + 1) % 3]
+    return cof
 
 
 def _inverse(m: np.ndarray) -> np.ndarray:
@@ -167,7 +172,7 @@ def _rotation_from_cross(cross: np.ndarray) -> np.ndarray:
     x = np.ascontiguousarray(cross.swapaxes(0, 1))
     size = np.sqrt(np.sum(x * x, axis=(0, 1)))
     with np.errstate(all="ignore"):
-        regular = np.sum(x[0] * _cofactors(x)[0], axis=0) > POLAR_MIN_DET * size ** 3
+        regular = np.sum(x[0] * _cross(x[1], x[2]), axis=0) > POLAR_MIN_DET * size ** 3
         x = np.where(regular, x, _EYE)
         for _ in range(POLAR_MAX_ITERATIONS):
             cof = _cofactors(x)
@@ -392,6 +397,11 @@ def spread_ratios(body_points, weights):
     return np.sqrt(np.clip(middle, 0, None) / np.maximum(largest, 1e-300))
 
 
+def _components(matrices: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) matrices as contiguous (3, 3, ...) stacks (one pass, then every entry is contiguous)."""
+    return np.ascontiguousarray(np.moveaxis(np.asarray(matrices, dtype=float), (-2, -1), (0, 1)))
+
+
 def covariance_defects(covariance: np.ndarray) -> np.ndarray:
     """True where a 3x3 covariance is not finite, not symmetric or not positive definite.
 
@@ -403,13 +413,26 @@ def covariance_defects(covariance: np.ndarray) -> np.ndarray:
     -------
     (...) bool ndarray
     """
-    c = np.asarray(covariance, dtype=float)
-    c00, c01, c11 = c[..., 0, 0], c[..., 0, 1], c[..., 1, 1]
-    scale = np.maximum(np.abs(c).max(axis=(-1, -2)), 1e-300)
-    asym = np.abs(c - np.swapaxes(c, -1, -2)).max(axis=(-1, -2)) > 1e-9 * scale
-    det = np.linalg.det(c)
+    return _defects(_components(covariance))
+
+
+def _defects(c: np.ndarray) -> np.ndarray:
+    """:func:`covariance_defects` of stacks c (3, 3, ...)."""
+    scale = np.maximum(np.abs(c).max(axis=(0, 1)), 1e-300)
+    asym = np.maximum(np.maximum(np.abs(c[0, 1] - c[1, 0]), np.abs(c[0, 2] - c[2, 0])), np.abs(c[1, 2] - c[2, 1]))
+    det = np.sum(c[0] * _cross(c[1], c[2]), axis=0)
     # Sylvester's criterion: all leading principal minors positive
-    return ~np.isfinite(det) | asym | ~((c00 > 0) & (c00 * c11 - c01 * c01 > 0) & (det > 0))
+    return (~np.isfinite(det) | (asym > 1e-9 * scale)
+            | ~((c[0, 0] > 0) & (c[0, 0] * c[1, 1] - c[0, 1] * c[0, 1] > 0) & (det > 0)))
+
+
+def _inverse_entries(c: np.ndarray) -> np.ndarray:
+    """The entries _SYM_PAIRS (6, ...) of the inverses of symmetric 3x3 stacks c (3, 3, ...): adjugate / det."""
+    c00, c01, c02, c11, c12, c22 = c[0, 0], c[0, 1], c[0, 2], c[1, 1], c[1, 2], c[2, 2]
+    adj00, adj01, adj02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
+    adj11, adj12, adj22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
+    det = c00 * adj00 + c01 * adj01 + c02 * adj02
+    return np.stack([adj00, adj11, adj22, adj01, adj02, adj12]) / det
 
 
 def invert_covariances(covariance: np.ndarray) -> np.ndarray:
@@ -423,19 +446,15 @@ def invert_covariances(covariance: np.ndarray) -> np.ndarray:
     -------
     (..., 3, 3) ndarray, 1/mm^2
     """
-    c = np.asarray(covariance, dtype=float)
-    c00, c01, c02 = c[..., 0, 0], c[..., 0, 1], c[..., 0, 2]
-    c11, c12, c22 = c[..., 1, 1], c[..., 1, 2], c[..., 2, 2]
-    adj00, adj01, adj02 = c11 * c22 - c12 * c12, c02 * c12 - c01 * c22, c01 * c12 - c02 * c11
-    adj11, adj12, adj22 = c00 * c22 - c02 * c02, c01 * c02 - c00 * c12, c00 * c11 - c01 * c01
-    det = c00 * adj00 + c01 * adj01 + c02 * adj02
-    inverse = np.stack([adj00, adj01, adj02, adj01, adj11, adj12, adj02, adj12, adj22], axis=-1)
-    return (inverse / det[..., None]).reshape(c.shape)
+    return np.moveaxis(_full(_inverse_entries(_components(covariance))), (0, 1), (-2, -1))
 
 
-def _check_covariances(covariance: np.ndarray, mask: np.ndarray) -> None:
-    """Raise ValueError naming the first used point whose covariance is not SPD."""
-    bad = covariance_defects(covariance)
+def _check_covariances(covariance: np.ndarray, mask: np.ndarray, components: np.ndarray) -> None:
+    """Raise ValueError naming the first used point whose covariance is not SPD.
+
+    components : the covariances as (3, 3, ...) stacks (:func:`_components`).
+    """
+    bad = _defects(components)
     bad = np.broadcast_to(bad, mask.shape) & mask if bad.ndim else (bad & mask)
     if np.any(bad):
         index = tuple(int(i[0]) for i in np.nonzero(bad))
@@ -517,17 +536,19 @@ def _body_source(body_points, batch_shape, n_pts):
     return np.ascontiguousarray(np.broadcast_to(a, own + (n_pts, 3)).reshape(-1, n_pts, 3).transpose(2, 1, 0)), own
 
 
-def _weight_source(covariance, batch_shape, n_pts):
-    """Landmark weights S^-1 as a source of :func:`_columns`: (6, P, rows), the entries _SYM_PAIRS."""
-    if covariance is None:
+def _weight_source(components, batch_shape, n_pts):
+    """Landmark weights S^-1 as a source of :func:`_columns`: (6, P, rows), the entries _SYM_PAIRS.
+
+    components : the covariances (..., P, 3, 3) as (3, 3, ..., P) stacks, mm^2, or None (unit weights).
+    """
+    if components is None:
         unit = np.array([1.0, 1, 1, 0, 0, 0])[:, None, None]
         return np.broadcast_to(unit, (6, n_pts, 1)), (1,) * len(batch_shape)
-    c = np.asarray(covariance)
-    c = c.reshape((1,) * (len(batch_shape) + 3 - c.ndim) + c.shape)
-    own = c.shape[:len(batch_shape)]
+    c = components.reshape((3, 3) + (1,) * (len(batch_shape) + 3 - components.ndim) + components.shape[2:])
+    own = c.shape[2:2 + len(batch_shape)]
+    rows = np.broadcast_to(c, (3, 3) + own + (n_pts,)).reshape(3, 3, -1, n_pts)
     with np.errstate(all="ignore"):  # unused points may carry any covariance; they get weight 0
-        inverse = invert_covariances(c.reshape((-1,) + c.shape[len(batch_shape):]))
-    return np.ascontiguousarray(np.stack([inverse[..., i, j] for i, j in _SYM_PAIRS]).transpose(0, 2, 1)), own
+        return np.ascontiguousarray(_inverse_entries(rows).transpose(0, 2, 1)), own
 
 
 def _columns(source, batch_shape, start, stop):
@@ -578,15 +599,16 @@ def fit_poses(body_points: np.ndarray, measured: np.ndarray, covariance: np.ndar
     mask = usable if mask is None else (np.broadcast_to(mask, usable.shape) & usable)
     body = np.asarray(body_points, dtype=float)
     cov = None if covariance is None else np.asarray(covariance, dtype=float)
+    components = None if cov is None else _components(cov)
     if cov is not None:
-        _check_covariances(cov, mask)
+        _check_covariances(cov, mask, components)
     total = int(np.prod(batch, dtype=int))
     out = [np.empty((total, 3, 3)), np.empty((total, 3)), np.empty((total, 6, 6)),
            np.empty(total), np.empty(total), np.empty(total)]
     iterations = np.zeros(total, dtype=int)
     n_points = mask.reshape(total, n_pts).sum(axis=1)
     body_source = _body_source(body, batch, n_pts)
-    weight_source = _weight_source(cov, batch, n_pts)
+    weight_source = _weight_source(components, batch, n_pts)
     flat_measured, flat_mask = measured.reshape(total, n_pts, 3), mask.reshape(total, n_pts)
     for start in range(0, total, CHUNK_FITS):
         stop = min(start + CHUNK_FITS, total)
