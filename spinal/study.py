@@ -16,13 +16,14 @@ One trial (:func:`trial_chunk`, a chunk of trials at one sigma):
    the ground bodies (sacrum, pelvis) keep their bodies.csv poses (the stand is the world frame);
 4. the complete model (``solve.chain.CompleteModel``): upright LP -> structural -> deformed LP
    with known reactions and slack (thesis Fig. 77, 10.5);
-5. metrics against the truth's own chain run (:data:`METRIC_COLUMNS`).
+5. metrics against the truth's own chain run (:func:`geometry_metrics`, :func:`chain_metrics`).
 
 Departures and choices (docs/study.md): every step of the truth file is measured (no
 interpolated steps); no registration of the ground landmarks (the measurement frame is the world
 frame, so only the landmark noise enters); the two LPs each keep their own HiGHS object and
-every trial starts from the truth's optimal basis, so that a trial's result depends only on
-(seed, sigma, trial) and not on which trials a worker solved before.
+every trial starts from a fixed basis (upright: the truth's; deformed: a reference trial's per
+sigma, :func:`start_basis`), so that a trial's result depends only on (seed, sigma, trial) and
+not on which trials a worker solved before.
 """
 
 from __future__ import annotations
@@ -630,8 +631,8 @@ def answer_lines(summary: pd.DataFrame, info: dict) -> list[str]:
 
 
 def slack_per_mm(summary: pd.DataFrame) -> float:
-    """Median largest force slack per mm of sigma (N/mm), fitted through the origin over the sigmas
-    where the slack is at least 10 times the truth's (so that it is the noise's slack)."""
+    """Median largest force slack per mm of sigma (N/mm), least squares through the origin over the
+    sigmas <= 1 mm (where the fits are still close to linear)."""
     s, slack = summary["sigma_mm"].to_numpy(), summary["largest_slack_force_N_q50"].to_numpy()
     use = np.isfinite(slack) & (s <= 1.0)
     return float(np.sum(s[use] * slack[use]) / np.sum(s[use] ** 2)) if use.any() else math.nan
@@ -652,36 +653,34 @@ def why_lines(summary: pd.DataFrame, info: dict) -> list[str]:
             f"{0.1 * slope / info['force_scale_N']:.3g} times the largest external load on a body."]
 
 
-def report_markdown(summary: pd.DataFrame, info: dict) -> str:
-    """report.md: set-up, the answer, the per-sigma table, the linearised prediction, notes."""
+def setup_lines(info: dict) -> list[str]:
+    """The study's set-up: truth, noise, trials and seeds, the feasibility tolerance and scales."""
     tol = info["tolerance"]
-    lines = ["# Sensitivity of the complete model to geometric accuracy", "",
-             "Question (thesis ch. 10.4, ch. 11 point 2): at what measurement accuracy does the deformed-posture "
-             "equilibrium close with the forces of the structural analysis? The thesis expected feasible at "
-             "0.1 mm and infeasible at its 4 mm.", "",
-             "## Set-up", "",
-             f"- truth: {info['truth']} (known geometry); its own chain run leaves a largest slack of "
-             f"{info['truth_largest_slack_force_N']:.4g} N and {info['truth_largest_slack_moment_Nmm']:.4g} N mm"
-             + (" (the truth is not self-consistent: the model cannot close even on exact geometry)."
-                if not info["truth_feasible"] else " (closes on exact geometry)."),
-             f"- noise on {info['noise_on']}: " + (
-                 "N(0, sigma^2) on each 3-D landmark co-ordinate (the thesis's framing)."
-                 if info["noise_on"] == "landmarks"
-                 else "N(0, sigma^2) on each of the four film readings of a point, reconstructed by eq. 5-4..5-6 "
-                      "(depth error about c/b times larger)."),
-             f"- trials per sigma: {info['trials']}; seed {info['seed']}; per-trial seeds "
-             "SeedSequence(seed, spawn_key=(sigma index, trial)).",
-             f"- feasible: both LPs optimal and the deformed LP's largest |slack| <= {tol:g} x scale, with scales "
-             f"{info['force_scale_N']:.4g} N (largest external load on one body = largest equilibrant force) and "
-             f"{info['moment_scale_Nmm']:.4g} N mm (largest equilibrant moment about a primary node), i.e. "
-             f"{tol * info['force_scale_N']:.3g} N and {tol * info['moment_scale_Nmm']:.3g} N mm. Percentages are "
-             "of these scales (largest) and of the sum over bodies of the equilibrant (total).", "",
-             "## Answer", ""] + answer_lines(summary, info) + [""]
-    lines += why_lines(summary, info) + [""]
-    lines += ["## Per sigma", "",
-              "| sigma mm | feasible | fraction [95 %] | largest slack N (5/50/95 %) | largest slack N mm (50 %) "
-              "| applied-force RMS error N: MC / linear | landmark RMS mm | rotation RMS deg |",
-              "|---|---|---|---|---|---|---|---|"]
+    noise = ("N(0, sigma^2) on each 3-D landmark co-ordinate (the thesis's framing)." if info["noise_on"] == "landmarks"
+             else "N(0, sigma^2) on each of the four film readings of a point, reconstructed by eq. 5-4..5-6 "
+                  "(depth error about c/b times larger).")
+    closes = (" (closes on exact geometry)." if info["truth_feasible"] else
+              " (the truth is not self-consistent: the model cannot close even on exact geometry).")
+    return ["## Set-up", "",
+            f"- truth: {info['truth']} (known geometry); its own chain run leaves a largest slack of "
+            f"{info['truth_largest_slack_force_N']:.4g} N and {info['truth_largest_slack_moment_Nmm']:.4g} N mm"
+            + closes,
+            f"- noise on {info['noise_on']}: {noise}",
+            f"- trials per sigma: {info['trials']}; seed {info['seed']}; per-trial seeds "
+            "SeedSequence(seed, spawn_key=(sigma index, trial)).",
+            f"- feasible: both LPs optimal and the deformed LP's largest |slack| <= {tol:g} x scale, with scales "
+            f"{info['force_scale_N']:.4g} N (largest external load on one body = largest equilibrant force) and "
+            f"{info['moment_scale_Nmm']:.4g} N mm (largest equilibrant moment about a primary node), i.e. "
+            f"{tol * info['force_scale_N']:.3g} N and {tol * info['moment_scale_Nmm']:.3g} N mm. Percentages are "
+            "of these scales (largest) and of the sum over bodies of the equilibrant (total).", ""]
+
+
+def sigma_table_lines(summary: pd.DataFrame) -> list[str]:
+    """Per sigma: feasible fraction, slack quantiles, Monte Carlo and linearised force error, geometry errors."""
+    lines = ["## Per sigma", "",
+             "| sigma mm | feasible | fraction [95 %] | largest slack N (5/50/95 %) | largest slack N mm (50 %) "
+             "| applied-force RMS error N: MC / linear | landmark RMS mm | rotation RMS deg |",
+             "|---|---|---|---|---|---|---|---|"]
     for _, r in summary.iterrows():
         lines.append(f"| {r.sigma_mm:g} | {int(r.feasible)}/{int(r.trials)} | {r.feasible_fraction:.3f} "
                      f"[{r.feasible_low:.3f}, {r.feasible_high:.3f}] | {r.largest_slack_force_N_q05:.3g} / "
@@ -689,21 +688,36 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
                      f"{r.largest_slack_moment_Nmm_q50:.3g} | {r.applied_force_rms_error_N_mc:.3g} / "
                      f"{r.applied_force_rms_error_N_linear:.3g} | {r.landmark_rms_error_mm_q50:.3g} | "
                      f"{r.rotation_rms_error_deg_q50:.3g} |")
+    return lines + [""]
+
+
+def cv_table_lines(summary: pd.DataFrame, info: dict) -> list[str]:
+    """Coefficient of variation of each muscle group's total force, per sigma."""
     cv = [c for c in summary.columns if c.startswith("force_cv_")]
     truth_forces = ", ".join(f"{g} {f:.4g}" for g, f in info.get("truth_group_force_N", {}).items())
-    lines += ["", "## Strand-force coefficient of variation by group", "",
-              "SD / |mean| over the trials of each group's total strand force (deformed LP). The truth's group "
-              f"totals (N): {truth_forces}; a group whose total is near zero has a large CV from small forces.", "",
-              "| sigma mm | " + " | ".join(c[len("force_cv_"):] for c in cv) + " |",
-              "|---|" + "---|" * len(cv)]
+    lines = ["## Strand-force coefficient of variation by group", "",
+             "SD / |mean| over the trials of each group's total strand force (deformed LP). The truth's group "
+             f"totals (N): {truth_forces}; a group whose total is near zero has a large CV from small forces.", "",
+             "| sigma mm | " + " | ".join(c[len("force_cv_"):] for c in cv) + " |", "|---|" + "---|" * len(cv)]
     for _, r in summary.iterrows():
         lines.append(f"| {r.sigma_mm:g} | " + " | ".join(f"{r[c]:.3g}" for c in cv) + " |")
-    lines += ["", "## Linearised prediction", "",
+    return lines + [""]
+
+
+def report_markdown(summary: pd.DataFrame, info: dict) -> str:
+    """report.md: question, set-up, the answer, why, the per-sigma tables, the linearised prediction."""
+    prediction = info["prediction"]
+    lines = ["# Sensitivity of the complete model to geometric accuracy", "",
+             "Question (thesis ch. 10.4, ch. 11 point 2): at what measurement accuracy does the deformed-posture "
+             "equilibrium close with the forces of the structural analysis? The thesis expected feasible at "
+             "0.1 mm and infeasible at its 4 mm.", ""]
+    lines += setup_lines(info) + ["## Answer", ""] + answer_lines(summary, info) + [""]
+    lines += why_lines(summary, info) + [""] + sigma_table_lines(summary) + cv_table_lines(summary, info)
+    lines += ["## Linearised prediction", "",
               "The applied forces of the structural analysis are linearised about the truth (central differences "
               "of every movable body's pose at every step) and the fitted-pose covariance (geometry.pose, "
-              "(J^T S^-1 J)^-1) propagated: RMS applied-force error "
-              f"{info['prediction']['applied_force_rms_per_mm']:.4g} N "
-              f"and moment error {info['prediction']['applied_moment_rms_per_mm']:.4g} N mm per mm of sigma. "
+              f"(J^T S^-1 J)^-1) propagated: RMS applied-force error {prediction['applied_force_rms_per_mm']:.4g} N "
+              f"and moment error {prediction['applied_moment_rms_per_mm']:.4g} N mm per mm of sigma. "
               "Beside the Monte Carlo values in the table: they agree while the fits stay linear; where the "
               "Monte Carlo value departs, the pose errors are no longer small (bars switching, large rotations).",
               "", "Figures: figures/feasible_fraction.png, figures/slack.png, figures/forces.png. "
@@ -729,30 +743,49 @@ def write_recording(path: Path, spec: StudySpec, plan, frame: pd.DataFrame, summ
 
     Entities: /study/trials/<metric> (Scalars, every trial), /study/sigma/<metric> (Scalars at the
     first trial of each sigma), and for SAMPLED_TRIALS trials per sigma the spine of the final step
-    (/world/landmarks, /world/vertebrae/<body>) and the deformed LP's slack (/lp/deformed/slack).
+    (/world/landmarks, /world/vertebrae/<body>) and the deformed LP's slack (/lp/deformed/slack);
+    /summary holds the report. Written to a temporary name and renamed when closed.
     """
-    import rerun as rr
+    import os
     from spinal.record import Recorder
-    from spinal.study_exec import trial_seed_sequences
-    from geometry.rotations import matrix_to_quaternion
     tmp = path.with_name(f".{path.stem}.tmp.rrd")
     rec = Recorder(tmp, application_id="spinal_study")
-    index = global_index(frame, plan.sigmas_mm, plan.trials)
-    for column in ("largest_slack_force_N", "largest_slack_moment_Nmm", "applied_force_rms_error_N",
+    record_trials(rec, frame, plan)
+    record_sigmas(rec, summary, plan)
+    record_sampled_trials(rec, spec, plan)
+    rec.summary(report, numbers)
+    rec.close()
+    os.replace(tmp, path)
+    return path
+
+
+def record_trials(rec, frame: pd.DataFrame, plan) -> None:
+    """One scalar per trial and metric, sent as columns on the global trial index."""
+    import rerun as rr
+    index = [rr.TimeColumn(TRIAL_TIMELINE, sequence=global_index(frame, plan.sigmas_mm, plan.trials))]
+    for column in ("feasible", "largest_slack_force_N", "largest_slack_moment_Nmm", "applied_force_rms_error_N",
                    "landmark_rms_error_mm"):
-        rec.stream.send_columns(f"study/trials/{column}", indexes=[rr.TimeColumn(TRIAL_TIMELINE, sequence=index)],
+        rec.stream.send_columns(f"study/trials/{column}", indexes=index,
                                 columns=rr.Scalars.columns(scalars=frame[column].to_numpy(float)))
-    rec.stream.send_columns("study/trials/feasible", indexes=[rr.TimeColumn(TRIAL_TIMELINE, sequence=index)],
-                            columns=rr.Scalars.columns(scalars=frame["feasible"].to_numpy(float)))
-    for i, row in summary.reset_index(drop=True).iterrows():
+
+
+def record_sigmas(rec, summary: pd.DataFrame, plan) -> None:
+    """Per-sigma summaries at the global index of the sigma's first trial."""
+    for _, row in summary.iterrows():
         rec.stream.set_time(TRIAL_TIMELINE, sequence=int(plan.sigmas_mm.index(row.sigma_mm) * plan.trials))
         for column in ("sigma_mm", "feasible_fraction", "feasible_low", "feasible_high",
                        "largest_slack_force_N_q50", "applied_force_rms_error_N_mc", "applied_force_rms_error_N_linear"):
             rec.scalar(f"study/sigma/{column}", row[column])
+
+
+def record_sampled_trials(rec, spec: StudySpec, plan) -> None:
+    """The first SAMPLED_TRIALS trials of each sigma again, in full: landmarks, poses, slack."""
+    from geometry.rotations import matrix_to_quaternion
+    from spinal.study_exec import trial_seed_sequences
     names = spec.tables["bodies"]["body"].tolist()
     labels = spec.tables["landmarks"]["landmark"].tolist()
+    sampled = min(SAMPLED_TRIALS, plan.trials)
     for s, sigma in enumerate(plan.sigmas_mm):
-        sampled = min(SAMPLED_TRIALS, plan.trials)
         for trial, seq in zip(range(sampled), trial_seed_sequences(plan.seed, s, 0, sampled)):
             measured, positions, rotations, result = sampled_trial(spec, sigma, seq)
             rec.stream.set_time(TRIAL_TIMELINE, sequence=s * plan.trials + trial)
@@ -760,11 +793,6 @@ def write_recording(path: Path, spec: StudySpec, plan, frame: pd.DataFrame, summ
             rec.vertebrae(names, positions[-1], matrix_to_quaternion(rotations[-1]))
             if result.deformed.status == "optimal":
                 rec.bars("lp/deformed/slack", result.deformed.slack)
-    rec.summary(report, numbers)
-    rec.close()
-    import os
-    os.replace(tmp, path)
-    return path
 
 
 # ----------------------------------------------------------------------------------------------
