@@ -10,7 +10,12 @@ Tangent space (used for every 6x6 covariance in this package): a pose error is t
 (rad, world frame, left perturbation). Order: tx, ty, tz, rx, ry, rz.
 
 Everything is batched over arbitrary leading axes (vertebrae x postures x trials); a point is
-left out of a fit by a False in ``mask`` (or a NaN in ``measured``).
+left out of a fit by a False in ``mask`` (or a NaN in ``measured``). Internally the fits of a
+chunk lie on the last axis of component-first stacks (a rotation is ``(3, 3, n)``) and the 3x3
+and 6x6 algebra is written out entry by entry, each entry one pass over n numbers (departures
+from the textbook route, same results within rounding: the Kabsch rotation as the polar factor
+of the cross-covariance by Newton's iteration, SVD only for reflections and ill-conditioned
+cases; the 6x6 systems solved by eliminating the translation block).
 """
 
 from __future__ import annotations
