@@ -81,7 +81,7 @@ def main():
         print(f"  loop over the {VERTEBRAE} vertebrae (each call batched over postures x trials): {per_vertebra:.3f} s")
         print(f"  batched with the covariances expanded per trial (nothing shared): {expanded:.3f} s "
               f"(rotations equal to the shared run within {same:.1e})")
-        print(f"  (best of 3 batched runs, 2 expanded; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
+        print(f"  (best of 3 batched runs, 2 expanded; load average {os.getloadavg()[0]:.1f}, {os.cpu_count()} cores)")
         print(f"  ratio per-fit loop / batched: {loop_total / batched:.0f}x; target < 1 s: "
               f"{'met' if batched < 1.0 else 'not met'}")
 
