@@ -145,3 +145,15 @@ def load_config(path: str | Path) -> RunConfig:
             raise InputError(path, "missing section", key=name, expected=f"[{name}]")
     parts = {name: _section(path, name, doc.get(name, {}), cls) for name, cls in SECTIONS.items()}
     return RunConfig(path=path, **parts)
+
+
+def chain_settings(config: RunConfig):
+    """The [lp] and [loads] sections as the complete model's settings (appliance file read here, once)."""
+    from solve.chain import ChainSettings
+    from spinal.lp_io import read_appliances
+
+    appliances = None if config.loads.appliances is None else read_appliances(config.loads.appliances)
+    lp = config.lp
+    return ChainSettings(criterion=lp.criterion, reaction_weight=lp.reaction_weight,
+                         moment_weight_upright=lp.moment_weight_upright, moment_weight_flexed=lp.moment_weight_flexed,
+                         slack_weight=lp.slack_weight, dead_load_N=config.loads.dead_load_N, appliances=appliances)

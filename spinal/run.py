@@ -21,9 +21,9 @@ import numpy as np
 import pandas as pd
 
 from geometry.rotations import matrix_to_quaternion
-from solve.chain import ChainResult, ChainSettings, CompleteModel
+from solve.chain import ChainResult, CompleteModel
 from spinal import figures
-from spinal.config import RunConfig
+from spinal.config import RunConfig, chain_settings
 from spinal.output import staged_folder
 from spinal.subject import Subject, load_subject
 
@@ -75,18 +75,6 @@ def reconstruct_stage(config: RunConfig, setup) -> StereoStage:
                  f"|y-parallax| median {np.median(np.abs(parallax)):.3f} mm")
     return StereoStage(readings, corrected, registrations, rc.landmarks_frame(readings, points, covariance, parallax),
                        lines)
-
-
-def chain_settings(config: RunConfig) -> ChainSettings:
-    """The LP and load settings of the config as the solver's settings."""
-    appliances = None
-    if config.loads.appliances is not None:
-        from spinal.lp_io import read_appliances
-        appliances = read_appliances(config.loads.appliances)
-    lp = config.lp
-    return ChainSettings(criterion=lp.criterion, reaction_weight=lp.reaction_weight,
-                         moment_weight_upright=lp.moment_weight_upright, moment_weight_flexed=lp.moment_weight_flexed,
-                         slack_weight=lp.slack_weight, dead_load_N=config.loads.dead_load_N, appliances=appliances)
 
 
 def lp_lines(name: str, result) -> list[str]:

@@ -42,6 +42,7 @@ from geometry.pose import pose_errors
 from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix
 from solve.chain import ChainResult, ChainSettings, CompleteModel
 from solve.lp.highs import HighsSolver
+from spinal.config import chain_settings
 from spinal.errors import InputError
 from spinal.study_exec import threshold_sigma, wilson_interval
 from stereo.frames import to_anatomical, to_stereo
@@ -420,18 +421,6 @@ def linearised_prediction(spec: StudySpec) -> dict:
 
 # ----------------------------------------------------------------------------------------------
 # Building the spec from a run configuration
-
-
-def chain_settings(config) -> ChainSettings:
-    """The [lp] and [loads] sections of a run configuration as the chain's settings."""
-    appliances = None
-    if config.loads.appliances is not None:
-        from spinal.lp_io import read_appliances
-        appliances = read_appliances(config.loads.appliances)
-    lp = config.lp
-    return ChainSettings(criterion=lp.criterion, reaction_weight=lp.reaction_weight,
-                         moment_weight_upright=lp.moment_weight_upright, moment_weight_flexed=lp.moment_weight_flexed,
-                         slack_weight=lp.slack_weight, dead_load_N=config.loads.dead_load_N, appliances=appliances)
 
 
 def truth_poses(path: Path, bodies: pd.DataFrame, final_step: int | None) -> tuple[np.ndarray, np.ndarray, int]:

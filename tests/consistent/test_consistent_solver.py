@@ -21,16 +21,6 @@ import make_consistent as generator  # noqa: E402
 
 
 @pytest.fixture(scope="module")
-def subject():
-    return load_subject(SAMPLE)
-
-
-@pytest.fixture(scope="module")
-def model(subject):
-    return CompleteModel.from_subject(subject)
-
-
-@pytest.fixture(scope="module")
 def target(model, subject):
     return generator.target_posture(model, subject, 1.0)
 

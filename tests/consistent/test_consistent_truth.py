@@ -26,16 +26,6 @@ CASES = {case.label: case for case in make_consistent.CASES}
 TOLERANCE = 1e-6                        # largest slack / largest load (issue 7 acceptance)
 
 
-@pytest.fixture(scope="module")
-def subject():
-    return load_subject(SAMPLE)
-
-
-@pytest.fixture(scope="module")
-def model(subject):
-    return CompleteModel.from_subject(subject)
-
-
 def truth(subject, label):
     return make_consistent.stored_poses(SAMPLE / "postures" / CASES[label].file, subject.bodies)
 
