@@ -65,7 +65,7 @@ def register(subparsers) -> None:
     detect.add_argument("film1", metavar="FILM1.png", help=SCAN_HELP + "; first exposure")
     detect.add_argument("film2", metavar="FILM2.png", help=SCAN_HELP + "; second exposure")
     detect.add_argument("--setup", required=True, metavar="SETUP.toml",
-                        help="set-up with [scan] and [fiducials] (nominal marks, mm); its b, c, K1, K2 predict the beads")
+                        help="set-up with [scan] and [fiducials] (nominal marks, mm); its b, c, K1, K2 predict the beads; required")
     detect.add_argument("--fiducials-out", required=True, metavar="FIDUCIALS.csv",
                         help="index marks found, mm: [posture,] film, mark, x_mm, y_mm (required)")
     detect.add_argument("--posture", default=None,
@@ -73,7 +73,7 @@ def register(subparsers) -> None:
     detect.add_argument("--phantom", metavar="PHANTOM.csv", default=None,
                         help="bead positions in the phantom frame, mm: point, X_mm, Y_mm, Z_mm (default: no beads)")
     detect.add_argument("--phantom-readings-out", metavar="PHANTOM_READINGS.csv", default=None,
-                        help="beads found on both films, mm: point, x1_mm, y1_mm, x2_mm, y2_mm (needs --phantom)")
+                        help="beads found on both films, mm: point, x1_mm, y1_mm, x2_mm, y2_mm (needs --phantom); default: not written")
     detect.add_argument("--phantom-start-mm", type=float, nargs=3, default=(0.0, 0.0, 70.0), metavar=("X", "Y", "Z"),
                         help="approximate phantom origin in the stereo frame, mm (default 0 0 70)")
     _detection_options(detect)

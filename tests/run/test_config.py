@@ -66,3 +66,25 @@ def test_malformed_config(name, edit, fragments, tmp_path):
     assert "\n" not in message and path.name in message
     for fragment in fragments:
         assert fragment in message, message
+
+
+@pytest.mark.parametrize("name, edit, fragments", CASES, ids=[c[0] for c in CASES])
+def test_malformed_config_through_the_cli(name, edit, fragments, tmp_path, capsys):
+    from spinal.cli import main
+    path = tmp_path / f"{name}.toml"
+    path.write_text(absolute_paths(SAMPLE.read_text().replace(edit[0], edit[1], 1)))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0] and path.name in err[0]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [path.name]
+
+
+def test_every_option_help_gives_its_default_or_says_required():
+    import argparse
+    from spinal.cli import build_parser
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    missing = [(name, a.option_strings) for name, parser in sub.choices.items() for a in parser._actions
+               if a.option_strings and not isinstance(a, argparse._HelpAction)
+               and not any(w in (a.help or "").lower() for w in ("default", "required"))]
+    assert not missing
