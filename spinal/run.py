@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from geometry.rotations import matrix_to_quaternion
 from solve.chain import ChainResult, CompleteModel
 from spinal import figures
 from spinal.config import RunConfig, chain_settings
@@ -101,10 +100,12 @@ def structural_lines(result, model: CompleteModel) -> list[str]:
     moment = np.linalg.norm(total[:, 3:], axis=1)
     names = model.structure.body_names
     i, j = int(np.argmax(force[:-1])), int(np.argmax(moment[:-1]))
-    lowest = result.joint_reaction_total[-1]
+    level = list(model.structure.level_names).index("L5/S1") if "L5/S1" in model.structure.level_names else -1
+    lowest = result.joint_reaction_total[level]
     return [f"structural: {result.applied.shape[0]} increment(s); largest applied force {force[i]:.2f} N on {names[i]}, "
             f"largest applied moment {moment[j]:.1f} N mm on {names[j]}",
-            f"  L5/S1 reaction change: F = ({lowest[0]:+.2f}, {lowest[1]:+.2f}, {lowest[2]:+.2f}) N, "
+            f"  {model.structure.level_names[level]} reaction change: F = ({lowest[0]:+.2f}, {lowest[1]:+.2f}, "
+            f"{lowest[2]:+.2f}) N, "
             f"M = ({lowest[3]:+.1f}, {lowest[4]:+.1f}, {lowest[5]:+.1f}) N mm"]
 
 
@@ -139,7 +140,6 @@ def write_tables(folder: Path, model: CompleteModel, subject: Subject, stereo: S
     from spinal.commands.structural import result_tables
     from spinal.nodes_io import write_node_tables
 
-    stereo.landmarks.to_csv(folder / "landmarks.csv", index=False, float_format="%.9g")
     write_node_tables(folder / "nodes", *nodes_run.tables())
     for name, lp in (("upright", result.upright), ("deformed", result.deformed)):
         (folder / name).mkdir()
@@ -184,7 +184,7 @@ def run_complete_model(config: RunConfig, out: Path, *, record: bool = True) -> 
     from stereo.setup import StereoSetup
 
     start = time.perf_counter()
-    with staged_folder(out) as folder:
+    with staged_folder(out, marker="summary.json") as folder:
         handler = logging.FileHandler(folder / "run.log", encoding="utf-8")
         handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(message)s"))
         LOG.addHandler(handler)

@@ -86,6 +86,8 @@ def read_descriptor(path: Path) -> dict:
     for section in doc:
         if section not in ("subject", "files", "sources"):
             raise InputError(path, "unknown section", key=section, expected="subject, files, sources")
+        if not isinstance(doc[section], dict):
+            raise InputError(path, "not a section", key=section, expected=f"a [{section}] table", found=doc[section])
     subject = doc.get("subject", {})
     for key, value in subject.items():
         if key not in SUBJECT_KEYS:
@@ -100,9 +102,11 @@ def read_descriptor(path: Path) -> dict:
         bad = "body_weight_N" if subject["body_weight_N"] <= 0 else "spine_length_mm"
         raise InputError(path, "out of range", key=f"subject.{bad}", expected="a value > 0", found=subject[bad])
     files = doc.get("files", {})
-    for key in files:
+    for key, value in files.items():
         if key not in FILE_KEYS:
             raise InputError(path, "unknown key", key=f"files.{key}", expected=", ".join(FILE_KEYS))
+        if not isinstance(value, str) or not value:
+            raise InputError(path, "wrong type", key=f"files.{key}", expected="a file name (string)", found=value)
     return doc
 
 
@@ -242,8 +246,14 @@ def check_elements(elements: pd.DataFrame) -> None:
 
 
 def check_level_sets(elements: pd.DataFrame, discs: pd.DataFrame) -> None:
-    """Every disc level has its seven bars, and every bar level has a disc."""
+    """The 17 levels T1/T2 .. L5/S1 each have a disc and seven bars, and every bar level has a disc."""
     levels = list(discs["level"])
+    chain = list(VERTEBRAE) + ["S1"]
+    wanted = [f"{a}/{b}" for a, b in zip(chain, chain[1:])]
+    missing = [lv for lv in wanted if lv not in levels]
+    if missing:
+        raise InputError(discs.attrs.get("path"), "missing level", column="level",
+                         expected=", ".join(missing), found=f"{len(levels)} levels")
     for i, level in enumerate(elements["level"]):
         if level not in levels:
             raise row_error(elements, i, "level", "level has no disc", expected="a level of discs.csv", found=level)

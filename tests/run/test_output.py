@@ -35,3 +35,20 @@ def test_staged_folder_keeps_earlier_result_on_failure(tmp_path):
     assert [p.name for p in target.iterdir()] == ["good.txt"]
     assert (target / "good.txt").read_text() == "good"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_staged_folder_refuses_a_folder_that_is_not_an_earlier_output(tmp_path):
+    from spinal.errors import InputError
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "readings.csv").write_text("precious")
+    with pytest.raises(InputError, match="holds other files"):
+        with staged_folder(data, marker="summary.json"):
+            pass
+    assert (data / "readings.csv").read_text() == "precious"
+    afile = tmp_path / "a.txt"
+    afile.write_text("x")
+    with pytest.raises(InputError, match="is a file"):
+        with staged_folder(afile, marker="summary.json"):
+            pass
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "data"]
