@@ -66,8 +66,20 @@ class ChainResult:
 
     @property
     def largest_slack(self) -> float:
-        """Largest |slack| of any equation of the deformed LP (N or N mm)."""
+        """Largest |slack| of any equation of the deformed LP, force (N) and moment (N mm) rows alike."""
         return float(np.max(np.abs(self.deformed.slack))) if self.deformed.slack.size else 0.0
+
+    @property
+    def largest_slack_force_N(self) -> float:
+        """Largest |slack| of the force rows (Fx, Fy, Fz of every body), N."""
+        z = self.deformed.slack.reshape(-1, 6)
+        return float(np.max(np.abs(z[:, :3]))) if z.size else 0.0
+
+    @property
+    def largest_slack_moment_Nmm(self) -> float:
+        """Largest |slack| of the moment rows (about each body's primary node), N mm."""
+        z = self.deformed.slack.reshape(-1, 6)
+        return float(np.max(np.abs(z[:, 3:]))) if z.size else 0.0
 
 
 def carry_with_inferior(reactions: np.ndarray, rotation_start: np.ndarray, rotation_end: np.ndarray) -> np.ndarray:
@@ -181,8 +193,8 @@ class CompleteModel:
         Parameters
         ----------
         positions : (S, B, 3) mm, rotations : (S, B, 3, 3); bodies.csv order, S >= 2, step 0 upright
-        flexion_fraction : 0 upright .. 1 full flexion (moment-weight schedule; matters only for free
-            reactions, i.e. not in the deformed LP)
+        flexion_fraction : 0 upright .. 1 full flexion, the moment-weight schedule of the deformed LP;
+            there only the head/T1 reaction is free, so it changes the cost of that joint's moments
         tables : build the output DataFrames (off in studies)
         """
         positions, rotations = np.asarray(positions, float), np.asarray(rotations, float)

@@ -9,6 +9,7 @@ file's folder.
 
 from __future__ import annotations
 
+import math
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
 
@@ -55,7 +56,8 @@ class LPConfig:
     criterion: str = "linear"                   # linear | minmax | quadratic
     reaction_weight: float = 2.5                # objective weight of reaction forces (thesis 1 or 2.5)
     moment_weight_upright: float = 16.0         # weight of reaction moments, upright (thesis 12 or 16)
-    moment_weight_flexed: float = 2.0           # at full flexion (thesis 1 or 2), linear in between
+    moment_weight_flexed: float = 2.0           # at full flexion (thesis 1 or 2); spinal run gives it to the
+                                                # deformed LP, where only the head/T1 reaction is free
     slack_weight: float = 1000.0                # objective weight of each equation's slack (thesis 10.5)
 
 
@@ -74,8 +76,10 @@ SECTIONS = {"subject": SubjectConfig, "stereo": StereoConfig, "geometry": Geomet
             "loads": LoadsConfig, "lp": LPConfig}
 PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), ("stereo", "fiducials"),
              ("loads", "appliances")}
-POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight")}
-NON_NEGATIVE = {("loads", "dead_load_N"), ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
+POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight"),
+            ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
+NON_NEGATIVE = {("loads", "dead_load_N")}
+MAX_STEPS = 1000
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 
@@ -96,6 +100,8 @@ def _typed(path: Path, section: str, name: str, value, kind: str):
     if kind == "float":
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise InputError(path, "wrong type", key=key, expected="a number", found=value)
+        if not math.isfinite(value):
+            raise InputError(path, "not finite", key=key, expected="a finite number", found=value)
         return float(value)
     if not isinstance(value, str):
         raise InputError(path, "wrong type", key=key, expected="a string", found=value)
@@ -106,6 +112,8 @@ def _check_range(path: Path, section: str, name: str, value) -> None:
     key = f"{section}.{name}"
     if (section, name) in POSITIVE and not value > 0:
         raise InputError(path, "out of range", key=key, expected="a value > 0", found=value)
+    if (section, name) == ("geometry", "steps") and value > MAX_STEPS:
+        raise InputError(path, "out of range", key=key, expected=f"at most {MAX_STEPS} steps", found=value)
     if (section, name) in NON_NEGATIVE and not value >= 0:
         raise InputError(path, "out of range", key=key, expected="a value >= 0", found=value)
     if (section, name) in CHOICES and value not in CHOICES[(section, name)]:

@@ -23,6 +23,7 @@ import pandas as pd
 from solve.chain import ChainResult, CompleteModel
 from spinal import figures
 from spinal.config import RunConfig, chain_settings
+from spinal.errors import InputError
 from spinal.output import staged_folder
 from spinal.subject import Subject, load_subject
 
@@ -128,7 +129,9 @@ def summary_numbers(result: ChainResult, stereo: StereoStage, nodes_lines: list[
     top = {k: float(v) for k, v in forces.sort_values(ascending=False).head(5).items() if v > 0}
     return {"upright": result.upright.summary(), "deformed": deformed, "deformed_top_strands_N": top,
             "largest_slack": result.largest_slack, "largest_load_N": result.largest_load_N,
-            "largest_slack_relative": result.largest_slack / max(result.largest_load_N, 1e-300),
+            "largest_slack_force_N": result.largest_slack_force_N,
+            "largest_slack_moment_Nmm": result.largest_slack_moment_Nmm,
+            "largest_slack_force_relative": result.largest_slack_force_N / max(result.largest_load_N, 1e-300),
             "landmarks": int(len(stereo.landmarks)), "nodes": nodes_lines,
             "applied_force_max_N": float(np.linalg.norm(result.structural.applied_total[:, :3], axis=1).max()),
             "elapsed_s": elapsed}
@@ -209,13 +212,14 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     _say(stereo.lines)
     stereo.landmarks.to_csv(folder / "landmarks.csv", index=False, float_format="%.9g")
     g = config.geometry
+    check_postures(config, set(stereo.landmarks["posture"]))
     nodes_run = compute_nodes(folder / "landmarks.csv", subject, steps=g.steps, upright=g.upright_posture,
                               final=g.final_posture)
     nodes_lines = [f"geometry: {line}" for line in nodes_run.summary()]
     _say(nodes_lines)
     model = CompleteModel.from_subject(subject, chain_settings(config))
     positions, rotations = poses_from_nodes(nodes_run.nodes)
-    result = model.run(positions, rotations)
+    result = model.run(positions, rotations, flexion_fraction=1.0)   # the deformed LP: lp.moment_weight_flexed
     _say(lp_lines("upright", result.upright) + structural_lines(result.structural, model)
          + lp_lines("deformed (known reactions, slack)", result.deformed))
     write_tables(folder, model, subject, stereo, nodes_run, result)
@@ -233,6 +237,18 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     return numbers
 
 
+def check_postures(config: RunConfig, postures: set) -> None:
+    """The config's upright and final posture labels name two different postures of the readings."""
+    g = config.geometry
+    for key, label in (("geometry.upright_posture", g.upright_posture), ("geometry.final_posture", g.final_posture)):
+        if label not in postures:
+            raise InputError(config.path, "posture not in the readings", key=key,
+                             expected="one of " + ", ".join(sorted(postures)), found=label)
+    if g.upright_posture == g.final_posture:
+        raise InputError(config.path, "upright and final posture are the same", key="geometry.final_posture",
+                         expected="a deformed posture other than the upright one", found=g.final_posture)
+
+
 def summary_markdown(numbers: dict) -> str:
     """The text summary logged to the recording."""
     up, de = numbers["upright"], numbers["deformed"]
@@ -241,7 +257,8 @@ def summary_markdown(numbers: dict) -> str:
         "# spinal run", "",
         f"* upright LP: **{up['status']}**, objective {up['objective']:.6g}, muscle force {up['total_muscle_force_N']:.1f} N",
         f"* deformed LP (known reactions): **{de['status']}**, objective {de['objective']:.6g}",
-        f"* largest slack: {numbers['largest_slack']:.4g} ({largest.get('row', '-')}, {largest.get('unit', '')}), "
-        f"{numbers['largest_slack_relative']:.3g} of the largest load {numbers['largest_load_N']:.1f} N",
+        f"* largest slack: {numbers['largest_slack']:.4g} ({largest.get('row', '-')}, {largest.get('unit', '')}); "
+        f"force rows {numbers['largest_slack_force_N']:.4g} N ({numbers['largest_slack_force_relative']:.3g} of the "
+        f"largest load {numbers['largest_load_N']:.1f} N), moment rows {numbers['largest_slack_moment_Nmm']:.4g} N mm",
         f"* largest applied force (structural): {numbers['applied_force_max_N']:.2f} N", "",
         *[f"    {line}" for line in numbers["nodes"]]])

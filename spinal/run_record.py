@@ -95,8 +95,11 @@ def record_stage(path: str | Path, name: str, log) -> None:
     rec = Recorder(partial, recording_id=f"spinal-{name}")
     try:
         log(rec)
-    finally:
+    except BaseException:
         rec.close()
+        partial.unlink(missing_ok=True)
+        raise
+    rec.close()
     partial.replace(target)
 
 

@@ -78,10 +78,14 @@ def check_folder(folder: Path, plan: StudyPlan) -> None:
 
 
 def write_part(path: Path, rows: list[dict]) -> None:
-    """Write one chunk's rows atomically (temporary name, then rename)."""
+    """Write one chunk's rows atomically (temporary name, then rename; nothing left on failure)."""
     tmp = path.with_suffix(f".tmp-{os.getpid()}")
-    pd.DataFrame(rows).to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+    try:
+        pd.DataFrame(rows).to_parquet(tmp, index=False)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def pending_chunks(folder: Path, plan: StudyPlan) -> list[tuple[int, int, int]]:
@@ -131,10 +135,15 @@ def executor_results(trial_chunk, spec, plan, chunks, workers: int, scheduler: s
         for c in chunks:
             yield run_chunk(trial_chunk, spec, plan, c)
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        pool = ProcessPoolExecutor(max_workers=workers)
+        try:
             futures = [pool.submit(run_chunk, trial_chunk, spec, plan, c) for c in chunks]
             for future in as_completed(futures):
                 yield future.result()
+        except BaseException:       # a failed chunk or an interrupt: do not run the rest first
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
 
 def execute(folder: Path, plan: StudyPlan, trial_chunk: Callable, spec, *, workers: int = 1,

@@ -27,6 +27,10 @@ CASES = [
     ("bad_toml", ('[lp]', '[lp'), ["not valid TOML"]),
     ("bool_for_number", ('slack_weight = 1000.0', 'slack_weight = true'), ["key 'lp.slack_weight'"]),
     ("missing_subject_folder", ('path = "."', 'path = "../nobody"'), ["key 'subject.path'", "file not found"]),
+    ("infinite_weight", ('slack_weight = 1000.0', 'slack_weight = inf'), ["key 'lp.slack_weight'", "not finite"]),
+    ("zero_moment_weight", ('moment_weight_upright = 16.0', 'moment_weight_upright = 0.0'),
+     ["key 'lp.moment_weight_upright'", "> 0"]),
+    ("too_many_steps", ('steps = 1 ', 'steps = 1000000 '), ["key 'geometry.steps'", "at most 1000"]),
 ]
 
 

@@ -85,3 +85,16 @@ def test_failed_run_leaves_earlier_outputs(run_dir, tmp_path, capsys):
     after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.csv", "cfg", "keep"]
+
+
+@pytest.mark.parametrize("edit, key", [
+    (('final_posture = "small.1"', 'final_posture = "small.9"'), "geometry.final_posture"),
+    (('final_posture = "small.1"', 'final_posture = "small.0"'), "geometry.final_posture"),
+    (('upright_posture = "small.0"', 'upright_posture = "upright"'), "geometry.upright_posture"),
+])
+def test_posture_labels_are_checked_against_the_readings(edit, key, tmp_path, capsys):
+    path = config_copy(tmp_path, edit)
+    assert main(["run", str(path), "--out", str(tmp_path / "out")]) == 2
+    err = [line for line in capsys.readouterr().err.strip().splitlines() if "warning:" not in line]
+    assert len(err) == 1 and f"key '{key}'" in err[0] and "run.toml" in err[0]
+    assert not (tmp_path / "out").exists()
