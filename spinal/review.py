@@ -70,12 +70,16 @@ def describe(contents: RecordingContents) -> list[str]:
         lines.append(f"  {entity:45s} {when}")
     lines.append("key numbers:")
     for key, value in flatten(contents.numbers).items():
-        lines.append(f"  {key:45s} {value!r}" if not isinstance(value, float) else f"  {key:45s} {value!r}")
+        lines.append(f"  {key:45s} {value!r}")
     return lines
 
 
 def compare(a: RecordingContents, b: RecordingContents) -> list[str]:
     """Printable differences of the key numbers of two recordings (B - A for numbers)."""
+    for side in (a, b):
+        if not side.numbers:
+            raise InputError(side.path, "no key numbers to compare (/summary/numbers is missing: a stage "
+                             "recording?)", expected="recordings written by spinal run")
     fa, fb = flatten(a.numbers), flatten(b.numbers)
     lines = [f"A = {a.path}", f"B = {b.path}", f"  {'key':45s} {'A':>16s} {'B':>16s} {'B - A':>14s}"]
     for key in sorted(set(fa) | set(fb)):

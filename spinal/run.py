@@ -47,6 +47,7 @@ class StereoStage:
     registrations: dict | None
     landmarks: pd.DataFrame
     lines: list[str]
+    fiducials: dict | None = None       # posture -> ((M, 2) film 1, (M, 2) film 2) index marks as read, mm
 
 
 def reconstruct_stage(config: RunConfig, setup) -> StereoStage:
@@ -74,7 +75,19 @@ def reconstruct_stage(config: RunConfig, setup) -> StereoStage:
     lines.append(f"  median SD X {np.median(sd[:, 0]):.3f}, Y {np.median(sd[:, 1]):.3f}, Z {np.median(sd[:, 2]):.3f} mm; "
                  f"|y-parallax| median {np.median(np.abs(parallax)):.3f} mm")
     return StereoStage(readings, corrected, registrations, rc.landmarks_frame(readings, points, covariance, parallax),
-                       lines)
+                       lines, fiducial_readings(config, setup, readings))
+
+
+def fiducial_readings(config: RunConfig, setup, readings) -> dict | None:
+    """The index marks as read, per posture and film (for the recording), or None without a file."""
+    if config.stereo.fiducials is None or setup.fiducials is None:
+        return None
+    from spinal.readings import fiducial_arrays, read_fiducials
+
+    frame = read_fiducials(config.stereo.fiducials, setup.fiducials.ids)
+    known = set(frame["posture"])
+    return {p: fiducial_arrays(frame, p if p in known else "", setup.fiducials.ids)
+            for p in readings.frame["posture"].unique() if p in known or known == {""}}
 
 
 def lp_lines(name: str, result) -> list[str]:

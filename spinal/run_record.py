@@ -23,8 +23,8 @@ def covariances(landmarks) -> np.ndarray:
     return cov
 
 
-def log_films(rec: Recorder, readings, corrected: np.ndarray) -> None:
-    """Each posture's two films: raw readings and corrected readings, mm (static entities)."""
+def log_films(rec: Recorder, readings, corrected: np.ndarray, fiducials: dict | None = None) -> None:
+    """Each posture's two films: raw and corrected readings and the index marks as read, mm (static)."""
     frame = readings.frame
     id_column = "landmark" if "landmark" in frame.columns else frame.columns[1]
     postures = frame["posture"] if "posture" in frame.columns else np.full(len(frame), "phantom")
@@ -33,8 +33,10 @@ def log_films(rec: Recorder, readings, corrected: np.ndarray) -> None:
     for posture in pd.unique(np.asarray(postures)):
         rows = np.asarray(postures) == posture
         labels = list(frame.loc[rows, id_column])
+        marks = (fiducials or {}).get(posture)
         for film, cols in ((1, slice(0, 2)), (2, slice(2, 4))):
-            rec.film(str(posture), film, raw[rows, cols], labels, corrected_mm=fixed[rows, cols])
+            rec.film(str(posture), film, raw[rows, cols], labels, corrected_mm=fixed[rows, cols],
+                     fiducials_mm=None if marks is None else marks[film - 1])
 
 
 def log_reconstruction(rec: Recorder, landmarks: pd.DataFrame) -> None:
@@ -121,7 +123,7 @@ def record_run(path: Path, subject, stereo, nodes_run, model, positions, rotatio
     """Write the whole run's recording to ``path`` (closed on return, so it can be read)."""
     rec = Recorder(path, recording_id=f"spinal-run-{subject.name}")
     try:
-        log_films(rec, stereo.readings, stereo.corrected)
+        log_films(rec, stereo.readings, stereo.corrected, stereo.fiducials)
         log_landmarks(rec, stereo, nodes_run)
         log_poses(rec, model, positions, rotations)
         log_structure(rec, model.structure, positions[:, model.chain_index], rotations[:, model.chain_index],

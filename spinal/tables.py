@@ -48,7 +48,7 @@ def read_rows(path: Path) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
     if not path.is_file():
         raise InputError(path, "file not found")
     try:
-        text = path.read_text(encoding="utf-8")
+        text = path.read_text(encoding="utf-8-sig")   # a spreadsheet's byte-order mark is not a column name
     except UnicodeDecodeError as exc:
         raise InputError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     rows = []
@@ -83,6 +83,8 @@ def _convert(path: Path, row: int, line: int, col: Column, cell: str):
             raise InputError(path, "not a boolean", expected="true or false", found=cell, **where)
         return _BOOL[cell.lower()]
     try:
+        if "_" in cell:                              # Python accepts 1_000; a table should not ("0_5")
+            raise ValueError(cell)
         value = int(cell) if col.kind == "int" else float(cell)
     except ValueError:
         raise InputError(path, "not a number", expected=f"a {col.kind}", found=cell, **where) from None
@@ -174,5 +176,7 @@ def read_toml(path: str | Path, what: str = "") -> dict:
         raise InputError(path, "file not found" + (f" ({what})" if what else ""))
     try:
         return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as exc:
+        raise InputError(path, f"not UTF-8 text ({exc.reason} at byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise InputError(path, f"not valid TOML ({exc})") from None

@@ -32,6 +32,7 @@ def test_reads_types_and_skips_comments(tmp_path):
     ("id,value\n,1\n", "column 'id': empty cell"),
     ("id,value,flag\na,1,maybe\n", "not a boolean"),
     ("", "no header line"),
+    ("id,value\na,0_5\n", "not a number"),
 ])
 def test_errors_name_row_and_column(tmp_path, text, fragment):
     with pytest.raises(InputError) as info:
@@ -43,3 +44,9 @@ def test_errors_name_row_and_column(tmp_path, text, fragment):
 def test_missing_file(tmp_path):
     with pytest.raises(InputError, match="file not found"):
         read_table(tmp_path / "nope.csv", SCHEMA)
+
+
+def test_byte_order_mark_is_not_part_of_the_first_column(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_bytes("id,value\na,1\n".encode("utf-8-sig"))
+    assert list(read_table(path, SCHEMA).columns) == ["id", "value"]

@@ -62,3 +62,13 @@ def test_ellipsoids_have_sqrt_eigenvalue_half_sizes():
     half, quat = covariance_ellipsoids(cov, n_sigma=1.0)
     assert sorted(half[0]) == pytest.approx([1.0, 2.0, 3.0])
     assert np.linalg.norm(quat[0]) == pytest.approx(1.0)
+
+
+def test_compare_refuses_a_recording_without_key_numbers(tmp_path, capsys):
+    write_recording(tmp_path / "a.rrd", 1.0)
+    rec = Recorder(tmp_path / "stage.rrd")
+    rec.scalar("lp/free/objective", 2.0)
+    rec.close()
+    assert main(["review", str(tmp_path / "a.rrd"), "--compare", str(tmp_path / "stage.rrd")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "stage.rrd" in err[0] and "no key numbers" in err[0]

@@ -49,6 +49,7 @@ def test_recording_has_the_documented_entities_at_every_step(run_dir):
     for entity in ("/world/elements", "/world/applied", "/world/reactions", "/lp/deformed/slack"):
         assert steps[entity] == [1], entity
     assert "/films/small.0/film1/readings" in steps and "/summary" in steps
+    assert "/films/small.1/film2/fiducials" in steps and "/films/small.1/film2/corrected" in steps
 
 
 def test_review_reproduces_summary_numbers_exactly(run_dir, capsys):
