@@ -30,6 +30,7 @@ import pandas as pd
 from solve.lp import EquilibriumModel, EquilibriumResult, Geometry, Options
 from solve.lp.assemble import joint_points
 from solve.structural import IncrementalResult, SpineModel, analyse_increments
+from solve.structural.incremental import shift_moments
 from solve.structural.tables import level_order, model_from_tables
 
 GROUND_KINDS = ("sacrum", "pelvis")
@@ -87,13 +88,6 @@ def carry_with_inferior(reactions: np.ndarray, rotation_start: np.ndarray, rotat
     turn = rotation_end @ np.swapaxes(rotation_start, -1, -2)          # (J, 3, 3)
     return np.concatenate([np.einsum("jik,jk->ji", turn, reactions[:, :3]),
                            np.einsum("jik,jk->ji", turn, reactions[:, 3:])], axis=1)
-
-
-def move_moments(wrenches: np.ndarray, from_points: np.ndarray, to_points: np.ndarray) -> np.ndarray:
-    """The same forces with their moments taken about ``to_points``: M' = M + (a - b) x F."""
-    out = wrenches.copy()
-    out[:, 3:] += np.cross(from_points - to_points, wrenches[:, :3])
-    return out
 
 
 class CompleteModel:
@@ -165,7 +159,7 @@ class CompleteModel:
         centres = joint_points(layout, self.geometry(positions[-1], rotations[-1]))
         change = np.zeros_like(known)
         j = self.joint_of_level
-        change[j] = move_moments(structural.joint_reaction_total, structural.joint_point[-1], centres[j])
+        change[j] = shift_moments(structural.joint_reaction_total, structural.joint_point[-1], centres[j])
         known = known + change
         known[self.head_joint] = np.nan
         return known

@@ -7,7 +7,8 @@ import pandas as pd
 import pytest
 
 from geometry.rotations import quaternion_to_matrix
-from solve.chain import CompleteModel, carry_with_inferior, move_moments
+from solve.chain import CompleteModel, carry_with_inferior
+from solve.structural.incremental import shift_moments
 from spinal.subject import load_subject
 
 SAMPLE = Path(__file__).resolve().parents[2] / "sample_data" / "boy11"
@@ -60,5 +61,5 @@ def test_carry_and_move_moments():
     wrench = np.array([[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]])
     carried = carry_with_inferior(wrench, np.eye(3)[None], turn)
     np.testing.assert_allclose(carried[0, :3], turn[0] @ wrench[0, :3])
-    moved = move_moments(wrench, np.zeros((1, 3)), np.array([[1.0, 0, 0]]))
+    moved = shift_moments(wrench, np.zeros((1, 3)), np.array([[1.0, 0, 0]]))
     np.testing.assert_allclose(moved[0, 3:], wrench[0, 3:] + np.cross([-1.0, 0, 0], wrench[0, :3]))
