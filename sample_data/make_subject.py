@@ -608,11 +608,8 @@ def write_csv(path, comment, header, rows):
 SOURCES = __doc__.split("Sources (named again in every file written):")[1].strip()
 
 
-def write_subject(out, body_weight_N=499.0, spine_length_mm=415.0):
-    """Build the subject and write every file of it into ``out``."""
-    out = Path(out)
-    (out / "postures").mkdir(parents=True, exist_ok=True)
-    sub = build_subject(body_weight_N, spine_length_mm)
+def write_anatomy(out, sub):
+    """bodies.csv and landmarks.csv."""
     src = "Sources:\n" + SOURCES
     write_csv(out / "bodies.csv",
               "Bodies of the subject (docs/subject_schema.md). Upright posture, world frame: X left, Y up,\n"
@@ -627,10 +624,15 @@ def write_subject(out, body_weight_N=499.0, spine_length_mm=415.0):
               "World position = R(q) @ (x, y, z) + (X, Y, Z) with the body's pose.\n" + src,
               ["landmark", "body", "x_mm", "y_mm", "z_mm"],
               [(lid, lid.split(".")[0], *p) for lid, p in sub["landmarks"].items()])
+
+
+def write_muscles(out, sub):
+    """muscles.csv and couplings.csv."""
     muscles = muscle_rows(sub)
     write_csv(out / "muscles.csv",
               "Muscle strands (thesis ch. 1, 6.3 MUSCLE1-5, weights of 7.1.1). A strand pulls each end towards\n"
-              "the other; a fixed-direction link (one end empty) pulls its one body along dir_* (body frame).\n" + src,
+              "the other; a fixed-direction link (one end empty) pulls its one body along dir_* (body frame).\n"
+              + "Sources:\n" + SOURCES,
               ["strand", "group", "side", "origin", "insertion", "weight", "dir_x", "dir_y", "dir_z", "pcsa_mm2"],
               [(s, g, sd, o, i, w, *(d if d is not None else (None, None, None)), a)
                for s, g, sd, o, i, w, d, a in muscles])
@@ -640,6 +642,10 @@ def write_subject(out, body_weight_N=499.0, spine_length_mm=415.0):
               "for each member F; equal: all members equal. Lists are ';'-separated strand ids.",
               ["coupling", "kind", "members", "others", "low", "high"],
               [(c, k, ";".join(m), ";".join(o), *(b if b else (None, None))) for c, k, m, o, b in coupling_rows(muscles)])
+
+
+def write_elements(out, sub):
+    """elements.csv (bars) and discs.csv (thick beams)."""
     write_csv(out / "elements.csv",
               "Bars joining adjacent vertebrae (thesis App. 4): SP 4.9-9.7, TP 9.8-19.6, RT 14.7-24.5 N/mm\n"
               "linear from T1 to L5 by the superior vertebra; AF 49 N/mm, the only bars taking compression.",
@@ -651,14 +657,33 @@ def write_subject(out, body_weight_N=499.0, spine_length_mm=415.0):
               "K1, K2, K3, K5, K6 are as printed; K4 = sqrt(K3 (K5+K6)/2). L = 2 K4/K3 is the disc height.",
               ["level", "superior_landmark", "inferior_landmark", "K1_N_per_mm", "K2_Nmm_per_rad", "K3_N_per_mm",
                "K4_N", "K5_Nmm_per_rad", "K6_Nmm_per_rad"], disc_rows(sub["table"]))
+
+
+POSTURES = [
+    ("flexion", flexion_levels, 4, "Forward flexion, 75 deg in all (8 deg per lumbar level), 4 equal steps."),
+    ("lateral", lateral_levels, 1, "Lateral flexion to the right: 1 deg per thoracic, 2 per lumbar level."),
+    ("scoliosis", scoliosis_levels, 1, "Step 1: upright C-shaped right curve, 57 deg Cobb T5-L2."),
+]
+
+
+def write_postures(out, sub):
+    """postures/<name>.csv of the prescribed movements."""
     header = ["step", "body", "X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz"]
-    for name, levels, steps, text in [
-            ("flexion", flexion_levels(), 4, "Forward flexion, 75 deg in all (8 deg per lumbar level), 4 equal steps."),
-            ("lateral", lateral_levels(), 1, "Lateral flexion to the right: 1 deg per thoracic, 2 per lumbar level."),
-            ("scoliosis", scoliosis_levels(), 1, "Step 1: upright C-shaped right curve, 57 deg Cobb T5-L2.")]:
+    for name, levels, steps, text in POSTURES:
         write_csv(out / "postures" / f"{name}.csv",
                   text + "\nPoses of every body per step (step 0 = upright), world frame, mm; quaternion body->world.",
-                  header, posture_rows(sub, levels, steps))
+                  header, posture_rows(sub, levels(), steps))
+
+
+def write_subject(out, body_weight_N=499.0, spine_length_mm=415.0):
+    """Build the subject and write every file of it into ``out``."""
+    out = Path(out)
+    (out / "postures").mkdir(parents=True, exist_ok=True)
+    sub = build_subject(body_weight_N, spine_length_mm)
+    write_anatomy(out, sub)
+    write_muscles(out, sub)
+    write_elements(out, sub)
+    write_postures(out, sub)
     (out / "subject.toml").write_text(subject_toml(body_weight_N, spine_length_mm, sub), encoding="utf-8")
     return sub
 
