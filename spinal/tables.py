@@ -135,29 +135,36 @@ def read_table(path: str | Path, columns: Sequence[Column], *, key: Sequence[str
     path = Path(path)
     header, header_line, rows = read_rows(path)
     check_header(path, header, columns, allow_extra, header_line)
-    spec = {c.name: c for c in columns}
+    records = _typed_records(path, header, rows, {c.name: c for c in columns})
+    if len(records) < min_rows:
+        raise InputError(path, "too few data rows", expected=f"at least {min_rows}", found=len(records))
+    frame = pd.DataFrame.from_records(records, columns=list(header))
+    frame.attrs["path"] = str(path)
+    frame.attrs["lines"] = [line for line, _ in rows]
+    if key:
+        _check_unique(frame, list(key))
+    return frame
+
+
+def _typed_records(path: Path, header: list[str], rows, spec: dict[str, Column]) -> list[dict]:
+    """Every data row converted per its column's schema (unknown columns kept as text)."""
     records = []
     for row_no, (line, cells) in enumerate(rows, start=1):
         if len(cells) != len(header):
             raise InputError(path, "wrong number of cells", row=row_no, line=line,
                              expected=f"{len(header)} cells", found=len(cells))
-        rec = {}
-        for name, cell in zip(header, cells):
-            rec[name] = _convert(path, row_no, line, spec[name], cell) if name in spec else cell
-        records.append(rec)
-    if len(records) < min_rows:
-        raise InputError(path, "too few data rows", expected=f"at least {min_rows}", found=len(records))
-    frame = pd.DataFrame.from_records(records, columns=list(header))
-    if key:
-        dup = frame.duplicated(subset=list(key), keep="first")
-        if dup.any():
-            i = int(dup.to_numpy().nonzero()[0][0])
-            value = ", ".join(str(frame.iloc[i][k]) for k in key)
-            raise InputError(path, "duplicate id", row=i + 1, line=rows[i][0], column=",".join(key),
-                             expected="unique values", found=value)
-    frame.attrs["path"] = str(path)
-    frame.attrs["lines"] = [line for line, _ in rows]
-    return frame
+        records.append({name: _convert(path, row_no, line, spec[name], cell) if name in spec else cell
+                        for name, cell in zip(header, cells)})
+    return records
+
+
+def _check_unique(frame: pd.DataFrame, key: list[str]) -> None:
+    """The first repeated combination of the key columns, as a one-line InputError."""
+    dup = frame.duplicated(subset=key, keep="first")
+    if dup.any():
+        i = int(dup.to_numpy().nonzero()[0][0])
+        value = ", ".join(str(frame.iloc[i][k]) for k in key)
+        raise row_error(frame, i, ",".join(key), "duplicate id", expected="unique values", found=value)
 
 
 def row_error(frame: pd.DataFrame, index: int, column: str, message: str, *, expected: str | None = None,
