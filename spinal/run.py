@@ -100,6 +100,11 @@ def lp_lines(name: str, result) -> list[str]:
     if largest:
         lines.append(f"  largest slack {largest['slack']:.4g} {largest['unit']} on {largest['row']} "
                      f"({largest['percent_of_equilibrant']:.3g} % of the equilibrant)")
+        res = result.tables["residuals"]
+        top = res[res["slack_abs"] > 0].nlargest(6, "slack_abs")
+        lines.append(f"  slack per equation ({int((res['slack_abs'] > 0).sum())} of {len(res)} rows nonzero; all in "
+                     "residuals.csv, slack.png): " + ", ".join(f"{r.row} {r.slack:+.4g} {r.unit}"
+                                                                for r in top.itertuples()))
     forces = result.tables["muscle_forces"]
     active = forces[forces["force_N"] > 1e-6].groupby(["group", "side"])["force_N"].sum()
     if len(active):
