@@ -110,6 +110,7 @@ def stage_times(spec, n=60):
         TimedSolver.spent = 0.0
         a = clock(); up = model.solve_upright(P[i, 0], R[i, 0], tables=False)
         b = clock(); st = model.structural(P[i], R[i])
+        TimedSolver.spent = 0.0                 # HiGHS time of model.run only (its two LPs)
         c = clock(); result = model.run(P[i], R[i], tables=False)   # noqa: F841 (whole run, for the deformed part)
         d = clock()
         highs_deformed = TimedSolver.spent

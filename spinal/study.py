@@ -93,7 +93,11 @@ class PinnedBasisSolver(HighsSolver):
     """
 
     def __init__(self):
-        super().__init__(warm_start=True)
+        # the fixed (known-reaction) columns of the deformed LP go to the right-hand side, and HiGHS's
+        # max-value scaling (4) instead of its default: about 10 % fewer dual simplex iterations here;
+        # optima unchanged to about 1e-11 relative (bench_study, docs/study.md Performance)
+        super().__init__(warm_start=True, drop_fixed=True)
+        self.highs.setOptionValue("simplex_scale_strategy", 4)
         self._pinned = None
 
     def pin(self) -> None:
@@ -121,6 +125,8 @@ class StudyModel(CompleteModel):
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
         self.upright_solver, self.deformed_solver = PinnedBasisSolver(), PinnedBasisSolver()
+        # Devex pricing: the upright LP in fewer milliseconds (more but cheaper iterations, bench_study)
+        self.upright_solver.highs.setOptionValue("simplex_dual_edge_weight_strategy", 1)
         self.lp.solver = self.deformed_solver
 
     def solve_upright(self, positions, rotations, tables: bool = True):

@@ -220,9 +220,13 @@ def build_program(layout: Layout, matrix: sp.csc_matrix, rhs: np.ndarray, option
 
 def _with_slack(layout, a, cost, col_lower, col_upper, col_names, weight, names):
     """Append z+ and z- for every equilibrium row (thesis 10.5, eq. 10-3/10-4)."""
-    m_eq, rows = layout.n_equilibrium_rows, a.shape[0]
-    eye = sp.eye(rows, m_eq, format="csc")
-    a = sp.hstack([a, eye, -eye], format="csc")
+    m_eq, (rows, cols) = layout.n_equilibrium_rows, a.shape
+    a = sp.csc_matrix(a)
+    # [A, I, -I] over the first m_eq rows, from the CSC arrays (sp.hstack of sp.eye took 0.6 ms a trial)
+    unit = np.arange(m_eq, dtype=a.indices.dtype)
+    indptr = np.concatenate([a.indptr, a.indptr[-1] + 1 + np.arange(2 * m_eq, dtype=a.indptr.dtype)])
+    a = sp.csc_matrix((np.concatenate([a.data, np.ones(m_eq), -np.ones(m_eq)]),
+                       np.concatenate([a.indices, unit, unit]), indptr), shape=(rows, cols + 2 * m_eq))
     per_row = np.tile(np.array([1, 1, 1, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM, 1 / MOMENT_ARM_MM]), m_eq // 6)
     cost = np.concatenate([cost, weight * per_row, weight * per_row])
     col_lower = np.concatenate([col_lower, np.zeros(2 * m_eq)])

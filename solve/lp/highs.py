@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import highspy
 import numpy as np
@@ -166,6 +167,74 @@ def _pass(highs: highspy.Highs, lp: LinearProgram) -> None:
         raise ValueError("HiGHS rejected the model (inconsistent bounds or matrix)")
 
 
+class _Columns(NamedTuple):
+    """A CSC matrix as its three arrays (what :func:`_pass` reads), without scipy's checks."""
+
+    data: np.ndarray
+    indices: np.ndarray
+    indptr: np.ndarray
+    shape: tuple[int, int]
+
+    @property
+    def nnz(self) -> int:
+        return len(self.data)
+
+
+class _FreeProgram(NamedTuple):
+    """The arrays of an LP over its free columns (see :func:`without_fixed_columns`)."""
+
+    matrix: _Columns
+    row_lower: np.ndarray
+    row_upper: np.ndarray
+    col_lower: np.ndarray
+    col_upper: np.ndarray
+    cost: np.ndarray
+    maximise: bool
+    row_shift: np.ndarray                  # (m,) A_fixed x_fixed, moved to the row bounds
+    hessian: None = None
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.matrix.shape
+
+
+def without_fixed_columns(lp: LinearProgram) -> tuple[_FreeProgram, np.ndarray]:
+    """``lp`` with its fixed columns (lower == upper) removed and their contribution moved to the rows.
+
+    A fixed column is a known number, not an unknown (the known reactions of the deformed LP,
+    MJJ4 mode): ``A_free x_free = b - A_fixed x_fixed``.  The dual simplex then prices only the
+    free columns (bench_study: the deformed LP's simplex about 1 ms = a sixth faster).
+
+    Returns
+    -------
+    reduced : the model over the free columns (arrays only: no names, no Hessian)
+    free : (n,) bool ndarray, the columns kept
+    """
+    a = lp.matrix
+    fixed = lp.col_lower == lp.col_upper
+    free = ~fixed
+    counts = np.diff(a.indptr)
+    keep_entry = np.repeat(free, counts)
+    indptr = np.concatenate([[0], np.cumsum(counts[free])])
+    matrix = _Columns(a.data[keep_entry], a.indices[keep_entry], indptr, (a.shape[0], int(free.sum())))
+    shift = a @ np.where(fixed, lp.col_lower, 0.0)
+    program = _FreeProgram(matrix, lp.row_lower - shift, lp.row_upper - shift, lp.col_lower[free],
+                           lp.col_upper[free], lp.cost[free], lp.maximise, shift)
+    return program, free
+
+
+def _expand(lp: LinearProgram, reduced: Solution, free: np.ndarray, row_shift: np.ndarray) -> Solution:
+    """The solution of ``lp`` from that of its reduced model: fixed columns at their value, their
+    reduced cost ``c_j - a_j' y`` (the dual of the bound that holds them)."""
+    x = lp.col_lower.copy()
+    x[free] = reduced.x
+    col_dual = lp.cost - lp.matrix.T @ reduced.row_dual
+    col_dual[free] = reduced.col_dual
+    activity = reduced.row_activity + row_shift  # A x over all columns (NaN unless optimal)
+    return Solution(reduced.status, reduced.objective, x, activity, reduced.row_dual, col_dual,
+                    reduced.iterations, reduced.warm)
+
+
 def _pass_names(highs: highspy.Highs, lp: LinearProgram) -> None:
     for i, name in enumerate(lp.row_names):
         highs.passRowName(i, name)
@@ -180,14 +249,17 @@ class HighsSolver:
     ----------
     warm_start : reuse the previous optimal basis when the next model has the same shape
     time_limit_s : wall-clock limit per solve, seconds
+    drop_fixed : solve an LP without its fixed columns (:func:`without_fixed_columns`); the
+        stored basis is then that of the reduced model, reused when the same columns are fixed
     """
 
-    def __init__(self, warm_start: bool = True, time_limit_s: float = 60.0):
+    def __init__(self, warm_start: bool = True, time_limit_s: float = 60.0, drop_fixed: bool = False):
         self._highs = new_highs()
         self._highs.setOptionValue("time_limit", float(time_limit_s))
         self._warm_start = warm_start
+        self._drop_fixed = drop_fixed
         self._basis = None
-        self._shape: tuple[int, int] | None = None
+        self._shape: tuple = None
 
     @property
     def highs(self) -> highspy.Highs:
@@ -199,21 +271,28 @@ class HighsSolver:
 
         names : also pass row/column names (needed only before :meth:`write_mps`)
         """
+        if self._drop_fixed and lp.hessian is None and not names:
+            reduced, free = without_fixed_columns(lp)
+            return _expand(lp, self._run(reduced, (lp.shape, free.tobytes())), free, reduced.row_shift)
+        return self._run(lp, lp.shape, names)
+
+    def _run(self, lp: LinearProgram, shape_key, names: bool = False) -> Solution:
+        """Pass ``lp``, start from the stored basis if it was stored for ``shape_key``, solve."""
         h = self._highs
         _pass(h, lp)
         if names:
             _pass_names(h, lp)
-        warm = bool(self._warm_start and self._basis is not None and self._shape == lp.shape
+        warm = bool(self._warm_start and self._basis is not None and self._shape == shape_key
                     and lp.hessian is None)
         if warm:
             h.setBasis(self._basis)
         h.run()
-        solution = self._collect(lp, warm)
+        solution = self._collect(lp, warm, shape_key)
         if lp.hessian is not None and solution.optimal:
             solution = polish(lp, solution)
         return solution
 
-    def _collect(self, lp: LinearProgram, warm: bool) -> Solution:
+    def _collect(self, lp: LinearProgram, warm: bool, shape_key) -> Solution:
         h = self._highs
         status = _STATUS.get(h.getModelStatus(), h.modelStatusToString(h.getModelStatus()).lower())
         m, n = lp.shape
@@ -221,12 +300,12 @@ class HighsSolver:
         info = h.getInfo()
         if status == "optimal":
             self._basis = h.getBasis() if lp.hessian is None else None
-            self._shape = lp.shape
+            self._shape = shape_key
             x = np.asarray(sol.col_value, dtype=float)
             activity = np.asarray(sol.row_value, dtype=float)
             row_dual = np.asarray(sol.row_dual, dtype=float) if sol.dual_valid else np.full(m, np.nan)
             col_dual = np.asarray(sol.col_dual, dtype=float) if sol.dual_valid else np.full(n, np.nan)
-            objective = float(h.getInfo().objective_function_value)
+            objective = float(info.objective_function_value)
         else:
             self._basis = None
             x, activity = np.full(n, np.nan), np.full(m, np.nan)
