@@ -228,7 +228,9 @@ def _expand(lp: LinearProgram, reduced: Solution, free: np.ndarray, row_shift: n
     reduced cost ``c_j - a_j' y`` (the dual of the bound that holds them)."""
     x = lp.col_lower.copy()
     x[free] = reduced.x
-    col_dual = lp.cost - lp.matrix.T @ reduced.row_dual
+    a = lp.matrix
+    column_of_entry = np.repeat(np.arange(a.shape[1]), np.diff(a.indptr))
+    col_dual = lp.cost - np.bincount(column_of_entry, a.data * reduced.row_dual[a.indices], a.shape[1])  # A' y
     col_dual[free] = reduced.col_dual
     activity = reduced.row_activity + row_shift  # A x over all columns (NaN unless optimal)
     return Solution(reduced.status, reduced.objective, x, activity, reduced.row_dual, col_dual,
@@ -294,7 +296,8 @@ class HighsSolver:
 
     def _collect(self, lp: LinearProgram, warm: bool, shape_key) -> Solution:
         h = self._highs
-        status = _STATUS.get(h.getModelStatus(), h.modelStatusToString(h.getModelStatus()).lower())
+        model_status = h.getModelStatus()
+        status = _STATUS.get(model_status) or h.modelStatusToString(model_status).lower()
         m, n = lp.shape
         sol = h.getSolution()
         info = h.getInfo()
