@@ -144,12 +144,16 @@ class TomlKeys:
                 raise self.error(f"{name}.{key}", "one of " + ", ".join(known), key)
         return table
 
+    def default(self, full: str, default):
+        """The default of an absent key; an absent key without one is an error naming it."""
+        if default is None:
+            raise ValueError(f"{self.path}: key '{full}': missing")
+        return default
+
     def number(self, table: dict, section: str, key: str, default=None, minimum=None, strict=False) -> float:
         full = f"{section}.{key}"
         if key not in table:
-            if default is None:
-                raise ValueError(f"{self.path}: key '{full}': missing")
-            return float(default)
+            return float(self.default(full, default))
         value = table[key]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise self.error(full, "a finite number", value)
@@ -169,9 +173,7 @@ class TomlKeys:
     def numbers(self, table: dict, section: str, key: str, length: int | None = None, default=None) -> tuple:
         full = f"{section}.{key}"
         if key not in table:
-            if default is None:
-                raise ValueError(f"{self.path}: key '{full}': missing")
-            return tuple(default)
+            return tuple(self.default(full, default))
         value = table[key]
         ok = isinstance(value, list) and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
