@@ -263,7 +263,10 @@ class ConsistencyProblem:
 
     def missing(self, positions, rotations, strand_force_N, bar_active=None) -> np.ndarray:
         """(E,) wrench every free body lacks with these strand forces (N, N mm)."""
-        eq = self.equations(positions, rotations, bar_active)
+        return self.missing_of(self.equations(positions, rotations, bar_active), strand_force_N)
+
+    def missing_of(self, eq: PostureEquations, strand_force_N) -> np.ndarray:
+        """(E,) :meth:`missing` from equations already evaluated."""
         arms = self.rider_arms(eq.positions[-1])
         return self.fold((eq.rest - eq.strands @ strand_force_N)[..., None], arms)[..., 0].reshape(-1)
 

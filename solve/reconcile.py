@@ -30,15 +30,19 @@ balancing ones; the geometry cannot: see docs/reconcile.md); an optional effort 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
+from solve.reconcile_bars import PinnedBars, alternating_bars, pin, pinned_rows
 from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
+STATIONARY_REPEATS = 3     # first-order stationary steps in a row, strands re-entering, before stopping
+MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -154,12 +158,13 @@ def whitening(covariance: np.ndarray) -> sp.csr_matrix:
 
 
 def kkt_step(missing, jacobian, strands, forces, active, residual, mapping, weight, damping, coupling,
-             options, strand_weight, held: dict):
+             options, strand_weight, held: dict, gram: np.ndarray, pinned=None):
     """One equality-constrained Gauss-Newton step over dx and the active strands' forces.
 
     ``min |r - G dx|_W^2 + damping |dx|^2 + prox |dF|^2 + effort w.dF`` subject to
     ``J dx - A_active dF = -missing``, the coupling rows that are equalities and the band rows
-    ``held`` at a bound ({row: value}) (KKT system, least squares when rank-deficient).  Returns dx (E,),
+    ``held`` at a bound ({row: value}) and the pinned bars' forces ``pinned = (values (P,) N, derivative
+    (P, E))`` driven to zero (KKT system, least squares when rank-deficient).  Returns dx (E,),
     dF (S,) (zero off the active set) and the constraint multipliers of the equilibrium rows (E,), scaled rows.
     """
     n = jacobian.shape[0]
@@ -169,12 +174,13 @@ def kkt_step(missing, jacobian, strands, forces, active, residual, mapping, weig
     rows = np.concatenate([equal, np.array(list(held), dtype=int)])
     targets = np.concatenate([lo[equal], np.array(list(held.values()), dtype=float)])
     a = len(active)
+    pin_values, pin_jacobian = pinned if pinned is not None else (np.zeros(0), np.zeros((0, n)))
     eq = np.vstack([np.hstack([scale[:, None] * jacobian, -scale[:, None] * strands[:, active]]),
-                    np.hstack([np.zeros((len(rows), n)), c[np.ix_(rows, active)]])])
-    rhs = np.concatenate([-scale * missing, targets - c[rows] @ forces])
-    gram = mapping.T @ (weight @ mapping)
+                    np.hstack([np.zeros((len(rows), n)), c[np.ix_(rows, active)]]),
+                    np.hstack([pin_jacobian, np.zeros((len(pin_values), a))])])
+    rhs = np.concatenate([-scale * missing, targets - c[rows] @ forces, -pin_values])
     hessian = np.zeros((n + a, n + a))
-    hessian[:n, :n] = 2 * (np.asarray(gram.todense()) + damping * np.eye(n))
+    hessian[:n, :n] = 2 * (gram + damping * np.eye(n))
     hessian[n:, n:] = 2 * options.force_proximal * np.eye(a)
     gradient = np.concatenate([-2 * mapping.T @ (weight @ residual), options.effort_weight * strand_weight[active]])
     m = eq.shape[0]
@@ -183,7 +189,7 @@ def kkt_step(missing, jacobian, strands, forces, active, residual, mapping, weig
     df = np.zeros(len(forces))
     df[active] = solution[n:n + a]
     multipliers = solution[n + a:]
-    reduced = -(scale[:, None] * strands).T @ multipliers[:n] + c[rows].T @ multipliers[n:] \
+    reduced = -(scale[:, None] * strands).T @ multipliers[:n] + c[rows].T @ multipliers[n:n + len(rows)] \
         + options.effort_weight * strand_weight
     return solution[:n], df, reduced
 
@@ -227,9 +233,11 @@ class _Fit:
         arms = self.points(positions, rotations) - steps_p[-1][self.driver]
         return landmark_map(arms, self.slots, len(self.problem.free))
 
-    def merit(self, positions, rotations, forces, missing) -> float:
+    def merit(self, positions, rotations, forces, missing, pinned_forces=()) -> float:
+        """chi2 + mu (|missing|_1 on the 15 mm arm + |pinned bars' forces|_1) + effort."""
         scaled = np.tile(ROW_SCALE, len(missing) // 6) * missing
-        return (self.chi2(positions, rotations) + self.options.residual_penalty * np.abs(scaled).sum()
+        violation = np.abs(scaled).sum() + np.abs(pinned_forces).sum()
+        return (self.chi2(positions, rotations) + self.options.residual_penalty * violation
                 + self.options.effort_weight * self.strand_weight @ forces)
 
 
@@ -268,28 +276,56 @@ def _feasible_length(forces, df) -> tuple[float, np.ndarray]:
     return alpha, np.flatnonzero(falling & (limits <= alpha * (1 + 1e-12)))
 
 
-def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int):
-    """Damped Gauss-Newton steps on the constrained fit with the structure's bars held (``bars``),
-    the strands' active set updated between steps."""
+class _Point(NamedTuple):
+    """An iterate's linearisation: missing wrench (E,), its derivative (E, E), the posture equations,
+    the pinned bars' forces (P,) N with their derivative (P, E) (None without pinned bars)."""
+
+    missing: np.ndarray
+    jacobian: np.ndarray
+    eq: object
+    pinned: tuple | None
+
+    def violation(self) -> float:
+        """Largest |missing| or |pinned bar force|, N or N mm."""
+        extra = np.abs(self.pinned[0]).max(initial=0.0) if self.pinned is not None else 0.0
+        return max(float(np.abs(self.missing).max()), float(extra))
+
+
+def _linearise(fit: _Fit, positions, rotations, forces, bars, pins: PinnedBars | None) -> _Point:
+    problem = fit.problem
+    missing, jac, eq = DERIVATIVES[fit.options.derivative](problem, positions, rotations, forces, ROTATION_ARM_MM,
+                                                           bars)
+    pinned = pinned_rows(problem, pins, positions, rotations, bars) if pins is not None else None
+    return _Point(missing, jac, eq, pinned)
+
+
+def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
+             pins: PinnedBars | None = None):
+    """Damped Gauss-Newton steps on the constrained fit with the structure's bars held (``bars``; the
+    ``pins`` held at zero force), the strands' active set updated between steps."""
     options, problem = fit.options, fit.problem
     damping = options.damping
     forces = np.where(forces > ACTIVE_FORCE_N, forces, 0.0)
     active = np.flatnonzero(forces > 0)
     held = held_bands(fit.coupling, forces)
-    linearise = DERIVATIVES[options.derivative]
-    missing, jac, eq = linearise(problem, positions, rotations, forces, ROTATION_ARM_MM, bars)
-    merit = fit.merit(positions, rotations, forces, missing)
+    point = _linearise(fit, positions, rotations, forces, bars, pins)
+    merit = fit.merit(positions, rotations, forces, point.missing, point.pinned[0] if pins else ())
+    gram = None                                   # G' W G, r and G of the current iterate (reset on accept)
+    repeats = 0                                   # stationary steps in a row that strands entering kept going
     for _ in range(iterations):
-        residual = np.abs(missing).max() / scale
-        strands = problem.fold(eq.strands, problem.rider_arms(eq.positions[-1])).reshape(-1, len(forces))
-        r0, mapping = fit.residual(positions, rotations), fit.mapping(positions, rotations)
-        step, df, reduced = kkt_step(missing, jac, strands, forces, active, r0, mapping, fit.weight, damping,
-                                     fit.coupling, options, fit.strand_weight, held)
-        scaled = np.tile(ROW_SCALE, len(missing) // 6)
+        residual = point.violation() / scale
+        strands = problem.fold(point.eq.strands, problem.rider_arms(point.eq.positions[-1])).reshape(-1, len(forces))
+        if gram is None:
+            r0, mapping = fit.residual(positions, rotations), fit.mapping(positions, rotations)
+            gram = np.asarray((mapping.T @ (fit.weight @ mapping)).todense())
+        step, df, reduced = kkt_step(point.missing, point.jacobian, strands, forces, active, r0, mapping, fit.weight,
+                                     damping, fit.coupling, options, fit.strand_weight, held, gram, point.pinned)
         full = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
         entering = np.setdiff1d(np.flatnonzero(reduced < -1e-9 * (1 + np.abs(reduced).max())), active)
-        if residual <= options.tol and abs(full) <= options.decrease_tol * (1.0 + merit) and not len(entering):
-            return positions, rotations, forces, "converged", ""
+        stationary = residual <= options.tol and abs(full) <= options.decrease_tol * (1.0 + merit)
+        repeats = repeats + 1 if stationary else 0
+        if stationary and (not len(entering) or repeats > STATIONARY_REPEATS):
+            return positions, rotations, forces, "converged", ""   # (degenerate: strands enter and leave again)
         alpha, leaving = _feasible_length(forces, df)
         band_alpha, reaching = _band_length(fit.coupling, forces, df, held)
         if band_alpha < alpha:
@@ -304,22 +340,26 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         new_forces = np.maximum(forces + df, 0.0)
         new_forces[leaving] = 0.0
         chi_drop = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
-        predicted = chi_drop + options.residual_penalty * alpha * np.abs(scaled * missing).sum()
+        violation = np.abs(np.tile(ROW_SCALE, len(point.missing) // 6) * point.missing).sum() \
+            + (np.abs(point.pinned[0]).sum() if pins else 0.0)
+        predicted = chi_drop + options.residual_penalty * alpha * violation
         trial = apply_step(positions, rotations, problem.free, step)
-        trial_missing = problem.missing(*trial, new_forces, bars)
-        trial_merit = fit.merit(*trial, new_forces, trial_missing)
+        trial_eq = problem.equations(*trial, bars)
+        trial_merit = fit.merit(*trial, new_forces, problem.missing_of(trial_eq, new_forces),
+                                pins.forces(trial_eq) if pins else ())
         ratio = (merit - trial_merit) / predicted if predicted > 0 else (1.0 if trial_merit <= merit else -1.0)
-        largest = float(np.abs(step).max())
         accepted = ratio > 0.1 or trial_merit <= merit
-        history.append(Step(fit.chi2(positions, rotations), float(residual), float(damping), largest, float(ratio),
-                            bool(accepted)))
+        history.append(Step(fit.chi2(positions, rotations), float(residual), float(damping),
+                            float(np.abs(step).max()), float(ratio), bool(accepted)))
         if accepted:
             positions, rotations, forces = trial[0], trial[1], new_forces
             active = np.union1d(np.setdiff1d(active, leaving), entering if alpha >= 1 else []).astype(int)
             held |= reaching
             damping = damping / 3.0 if ratio > 0.75 else damping
-            missing, jac, eq = linearise(problem, positions, rotations, forces, ROTATION_ARM_MM, bars)
-            merit = trial_merit
+            point = _linearise(fit, positions, rotations, forces, bars, pins)
+            merit, gram = trial_merit, None
+        elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
+            return positions, rotations, forces, "converged", ""     # the step changes the merit by round-off only
         else:
             damping = max(damping, 1e-6) * 10.0
             if damping > 1e14:
@@ -329,20 +369,31 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
 
 
 def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: list):
-    """Converge with the bars held, apply the tension-only rule at the result, repeat until it holds."""
+    """Converge with the bars held, apply the tension-only rule at the result, repeat until it holds.
+
+    Bars whose state alternates between rounds sit at their kink: they are pinned (held on with zero
+    force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others."""
     options, problem = fit.options, fit.problem
-    status, message = "max_iterations", "no round"
+    bars = problem.equations(positions, rotations).structural.bar_active
+    states, pinned = [], np.zeros_like(bars)
     for _ in range(options.bar_rounds):
         left = options.max_iterations - len(history)
         if left <= 0:
             return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps"
-        bars = problem.equations(positions, rotations).structural.bar_active
+        pins = pin(problem, pinned) if pinned.any() else None
         positions, rotations, forces, status, message = _iterate(fit, positions, rotations, forces, scale, history,
-                                                                 bars, left)
+                                                                 bars | pinned, left, pins)
         if status != "converged":
             return positions, rotations, forces, status, message
-        if np.array_equal(problem.equations(positions, rotations).structural.bar_active, bars):
+        rule = problem.equations(positions, rotations).structural.bar_active
+        if np.array_equal(rule & ~pinned, bars & ~pinned):
             return positions, rotations, forces, status, message
+        states.append(bars & ~pinned)
+        alternating = alternating_bars(states, rule & ~pinned)
+        if alternating is not None:
+            pinned = pinned | alternating
+            states = []
+        bars = rule
     message = f"the bars' tension-only state still changing after {options.bar_rounds} rounds"
     return positions, rotations, forces, "max_iterations", message
 
