@@ -16,9 +16,12 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import chi2 as chi2_distribution
+from scipy.stats import kstest
 
 from geometry.rotations import quaternion_to_matrix
 from solve.chain import CompleteModel
+from solve.consistent import ConsistencyProblem
 from solve.reconcile import reconcile
 from spinal.lp_io import read_poses, step_poses
 from spinal.subject import load_subject
@@ -37,7 +40,8 @@ def _setup():
     for step in (0, 1):
         p, q = step_poses(poses, step, subject.bodies)
         out.append((p, quaternion_to_matrix(q)))
-    _STATE.update(model=model, upright=out[0], final=out[1],
+    problem = ConsistencyProblem(model, 1, out[0])
+    _STATE.update(model=model, upright=out[0], final=out[1], model_path=lambda final: problem.path(*final),
                   landmarks=model.geometry(*out[1]).landmark_position,
                   misread=list(model.lp.layout.landmark_names).index(MISREAD_LANDMARK))
 
@@ -61,6 +65,62 @@ def trial(args):
             "names": st.group_names}
 
 
+def binomial_interval(k: int, n: int) -> tuple[float, float]:
+    """Clopper-Pearson 95 % interval of a fraction k / n."""
+    from scipy.stats import beta
+    lo = beta.ppf(0.025, k, n - k + 1) if k > 0 else 0.0
+    hi = beta.ppf(0.975, k + 1, n - k) if k < n else 1.0
+    return float(lo), float(hi)
+
+
+def truth_groups():
+    """Group forces (N) of the chain's own deformed LP on the stored truth."""
+    if not _STATE:
+        _setup()
+    s = _STATE
+    result = s["model"].run(*s["model_path"](s["final"]), tables=False)
+    forces = result.deformed.strand_force_N
+    groups = np.asarray(s["model"].lp.layout.strand_groups)
+    return {g: float(forces[groups == g].sum()) for g in dict.fromkeys(groups)}
+
+
+def report(rows, args, elapsed):
+    ok = [r for r in rows if r["converged"]]
+    print(f"sigma {args.sigma} mm, misread {args.misread} mm, {args.trials} trials, {elapsed:.0f} s "
+          f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
+          f"median steps {np.median([r['steps'] for r in rows]):.0f}")
+    if not ok:
+        return
+    p = np.array([r["p"] for r in ok])
+    chi2 = np.array([r["chi2"] for r in ok])
+    dof = np.array([r["dof"] for r in ok])
+    k = int(np.sum(p < 0.05))
+    lo, hi = binomial_interval(k, len(ok))
+    uniform = kstest(p, "uniform").pvalue
+    print(f"global test: p < 0.05 in {k}/{len(ok)} = {k / len(ok):.3f} (95 % interval {lo:.3f}-{hi:.3f}); "
+          f"chi2 - dof mean {np.mean(chi2 - dof):+.1f} (SD {np.std(chi2 - dof, ddof=1):.1f}, nominal "
+          f"{np.sqrt(2 * np.median(dof)):.1f}); dof {dof.min()}-{dof.max()}; KS test of p ~ uniform: {uniform:.3f}")
+    flagged = np.array([bool(r["suspects"]) for r in ok])
+    right = np.array([MISREAD_LANDMARK in r["suspects"] for r in ok])
+    k_f, k_r = int(flagged.sum()), int(right.sum())
+    print(f"measurement test: trials with a suspect {k_f}/{len(ok)} "
+          f"(95 % interval {binomial_interval(k_f, len(ok))[0]:.3f}-{binomial_interval(k_f, len(ok))[1]:.3f}); "
+          f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
+    truth = truth_groups()
+    groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
+    n = len(ok)
+    for j, name in enumerate(ok[0]["names"]):
+        if groups[:, j].max() <= 0 and truth[name] <= 0:
+            continue
+        spread = groups[:, j].std(ddof=1) if n > 1 else np.nan
+        band = np.sqrt((n - 1) / chi2_distribution.ppf([0.975, 0.025], n - 1)) * spread
+        mean_se = se[:, j].mean()
+        print(f"  {name:<22} truth {truth[name]:7.1f} N, mean {groups[:, j].mean():7.1f} N "
+              f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:6.2f} N "
+              f"(95 % {band[0]:.2f}-{band[1]:.2f}), mean posterior SE {mean_se:6.2f} N, "
+              f"SE / SD {mean_se / spread if spread > 0 else np.nan:.2f}")
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--sigma", type=float, default=0.01)
@@ -72,30 +132,7 @@ def main():
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(pool.map(trial, [(int(s), args.sigma, args.misread) for s in seeds]))
-    elapsed = time.perf_counter() - start
-    ok = [r for r in rows if r["converged"]]
-    print(f"sigma {args.sigma} mm, misread {args.misread} mm, {args.trials} trials, {elapsed:.0f} s "
-          f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
-          f"median steps {np.median([r['steps'] for r in rows]):.0f}")
-    if not ok:
-        return
-    p = np.array([r["p"] for r in ok])
-    print(f"global test: fraction p < 0.05 = {np.mean(p < 0.05):.3f}; chi2 mean {np.mean([r['chi2'] for r in ok]):.1f} "
-          f"on dof median {np.median([r['dof'] for r in ok]):.0f} (dof range {min(r['dof'] for r in ok)}-"
-          f"{max(r['dof'] for r in ok)})")
-    flagged = np.array([bool(r["suspects"]) for r in ok])
-    right = np.array([MISREAD_LANDMARK in r["suspects"] for r in ok])
-    print(f"measurement test: trials with a suspect {flagged.mean():.3f}; with {MISREAD_LANDMARK} among them "
-          f"{right.mean():.3f}")
-    groups = np.array([r["groups"] for r in ok])
-    se = np.array([r["se"] for r in ok])
-    for k, name in enumerate(ok[0]["names"]):
-        spread = groups[:, k].std(ddof=1) if len(ok) > 1 else np.nan
-        mean_se = se[:, k].mean()
-        if groups[:, k].max() > 0:
-            print(f"  {name:<22} mean {groups[:, k].mean():8.2f} N, MC SD {spread:7.3f} N, "
-                  f"posterior SE {mean_se:7.3f} N,"
-                  f" ratio {mean_se / spread if spread > 0 else np.nan:.2f}")
+    report(rows, args, time.perf_counter() - start)
 
 
 if __name__ == "__main__":
