@@ -29,7 +29,7 @@ balancing ones; the geometry cannot: see docs/reconcile.md); an optional effort 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -123,6 +123,7 @@ class Reconciliation:
     measured, reconciled : (N, 3) mm; covariance : (N, 3, 3) mm^2
     statistics : chi-square, degrees of freedom, p, normalised adjustments, posterior covariances
     history : the trial steps
+    pinned_bars : bars found at their kink and held there at zero force (:mod:`solve.reconcile_bars`)
     """
 
     status: str
@@ -138,6 +139,7 @@ class Reconciliation:
     covariance: np.ndarray
     statistics: Statistics | None
     history: tuple[Step, ...] = field(default=())
+    pinned_bars: int = 0
 
     @property
     def converged(self) -> bool:
@@ -376,22 +378,23 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
     """Converge with the bars held, apply the tension-only rule at the result, repeat until it holds.
 
     Bars whose state alternates between rounds sit at their kink: they are pinned (held on with zero
-    force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others."""
+    force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others.  Returns the poses,
+    forces, status, message and the pinned bars' mask (S - 1, L, B)."""
     options, problem = fit.options, fit.problem
     bars = problem.equations(positions, rotations).structural.bar_active
     states, pinned = [], np.zeros_like(bars)
     for _ in range(options.bar_rounds):
         left = options.max_iterations - len(history)
         if left <= 0:
-            return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps"
+            return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps", pinned
         pins = pin(problem, pinned) if pinned.any() else None
         positions, rotations, forces, status, message = _iterate(fit, positions, rotations, forces, scale, history,
                                                                  bars | pinned, left, pins)
         if status != "converged":
-            return positions, rotations, forces, status, message
+            return positions, rotations, forces, status, message, pinned
         rule = problem.equations(positions, rotations).structural.bar_active
         if np.array_equal(rule & ~pinned, bars & ~pinned):
-            return positions, rotations, forces, status, message
+            return positions, rotations, forces, status, message, pinned
         states.append(bars & ~pinned)
         alternating = alternating_bars(states, rule & ~pinned)
         if alternating is not None:
@@ -399,7 +402,7 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
             states = []
         bars = rule
     message = f"the bars' tension-only state still changing after {options.bar_rounds} rounds"
-    return positions, rotations, forces, "max_iterations", message
+    return positions, rotations, forces, "max_iterations", message, pinned
 
 
 def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.ndarray, covariance: np.ndarray,
@@ -436,9 +439,9 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     first = model.run(*problem.path(positions, rotations), tables=False)
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
-    positions, rotations, forces, status, message = _bar_rounds(fit, positions, rotations,
-                                                                first.deformed.strand_force_N, scale, history)
-    return _finish(fit, positions, rotations, forces, status, message, scale, tuple(history))
+    *final, pinned = _bar_rounds(fit, positions, rotations, first.deformed.strand_force_N, scale, history)
+    out = _finish(fit, *final, scale, tuple(history))
+    return replace(out, pinned_bars=int(pinned.sum()))
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

@@ -1,0 +1,67 @@
+"""Tension-only bars at their kink: alternation found, bars pinned at zero force, the iteration ends."""
+
+import numpy as np
+import pytest
+
+from solve.consistent import ConsistencyProblem
+from solve.reconcile import ReconcileOptions, _Fit, _iterate, reconcile
+from solve.reconcile_bars import alternating_bars, pin
+from tests.reconcile.conftest import isotropic, truth_poses
+
+
+def test_alternating_bars_are_those_that_change_within_the_cycle():
+    a = np.array([[[True, False, True, True]]])
+    b = np.array([[[True, True, False, True]]])
+    c = np.array([[[False, True, False, True]]])
+    assert alternating_bars([a], b) is None                       # no repeat yet
+    assert np.array_equal(alternating_bars([a, b], a), [[[False, True, True, False]]])
+    assert np.array_equal(alternating_bars([c, a, b], a), [[[False, True, True, False]]])  # cycle from a on
+
+
+def test_pinned_columns_are_the_unknowns_of_the_bars_level(model, subject):
+    problem = ConsistencyProblem(model, 1, truth_poses(subject, "consistent_small", 0))
+    bars = problem.equations(*truth_poses(subject, "consistent_small", 1)).structural.bar_active
+    mask = np.zeros_like(bars)
+    mask[0, 5, 0] = True
+    pins = pin(problem, mask)
+    structure = model.structure
+    bodies = model.chain_index[[structure.superior[5], structure.inferior[5]]]
+    expected = [6 * k + j for k, body in enumerate(problem.free) if body in bodies for j in range(6)]
+    assert sorted(pins.columns.tolist()) == expected and len(expected) in (6, 12)
+
+
+def test_a_pinned_bar_ends_at_zero_force_with_the_equilibrium_holding(model, subject):
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    problem = ConsistencyProblem(model, 1, upright)
+    landmarks = model.geometry(*final).landmark_position
+    fit = _Fit(problem, landmarks, isotropic(len(landmarks), 0.1), ReconcileOptions())
+    eq = problem.equations(*final)
+    carrying = np.argwhere(eq.structural.bar_active & (np.abs(eq.structural.bar_force) > 1.0))
+    mask = np.zeros_like(eq.structural.bar_active)
+    mask[tuple(carrying[0])] = True                                # a bar of the truth that carries > 1 N
+    forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N
+    scale = model.run(*problem.path(*final), tables=False).largest_load_N
+    history = []
+    positions, rotations, forces, status, _ = _iterate(fit, *final, forces, scale, history,
+                                                       eq.structural.bar_active, 200, pin(problem, mask))
+    assert status == "converged"
+    after = problem.equations(positions, rotations, eq.structural.bar_active)
+    assert abs(after.structural.bar_force[mask][0]) < 1e-6 * scale        # at zero force now
+    assert np.abs(problem.missing(positions, rotations, forces, eq.structural.bar_active)).max() < 1e-6 * scale
+    assert fit.chi2(positions, rotations) > 1e-6                         # the posture had to move for it
+
+
+@pytest.mark.parametrize("seed", [1, 2, 4])
+def test_film_accuracy_noise_converges_with_the_rule_holding(model, subject, seed):
+    """0.1 mm noise: the iteration ends converged (round-off and alternating bars no longer stall
+    it), the equilibrium with the tension-only rule applied at the result holds to 1e-6."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(seed).normal(0.0, 0.1, landmarks.shape)
+    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1))
+    assert out.status == "converged", out.message
+    assert out.residual < 1e-6
+    assert out.result.largest_slack <= 1e-6 * out.result.largest_load_N
+    assert 0.001 < out.statistics.p_value                                 # clean data pass the global test
