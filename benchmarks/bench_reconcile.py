@@ -1,11 +1,12 @@
 """Benchmark: data reconciliation (solve.reconcile), semi-analytic derivative against finite differences.
 
 Problem: the small self-consistent truth (postures/consistent_small.csv), its final landmarks with
-0.1 mm isotropic noise (seed 1) and that covariance, started from the truth's poses.  Ours: the
+0.1 mm isotropic noise (seeds 1-5) and that covariance, started from the truth's poses.  Ours: the
 semi-analytic derivative (solve.wrench_derivative); baseline: the same iteration with the
-forward-difference derivative of solve/consistent.py (one chain evaluation per pose component).
-Prints median time of one Jacobian (5 runs), then one reconciliation each (time, steps, status,
-chi-square), and the time ratios.
+forward-difference derivative of solve/consistent.py (one chain evaluation per pose component, as
+its sequential LP uses), on seed 1.  Prints the median time of one Jacobian (5 runs), each
+reconciliation (time, steps, status, chi-square, bars pinned), the median time and steps of ours
+and the ratio against the baseline on the same problem.
 
     .venv/bin/python -m benchmarks.bench_reconcile
 """
@@ -25,6 +26,7 @@ from spinal.lp_io import read_poses, step_poses
 from spinal.subject import load_subject
 
 ROOT = Path(__file__).resolve().parent.parent
+SEEDS = (1, 2, 3, 4, 5)
 
 
 def truth(subject, step):
@@ -52,19 +54,25 @@ def main():
     print(f"derivative of the missing wrench (102 x 102): semi-analytic {ours * 1e3:.0f} ms, "
           f"finite differences {base * 1e3:.0f} ms, ratio {base / ours:.1f}")
     landmarks = model.geometry(*final).landmark_position
-    noisy = landmarks + np.random.default_rng(1).normal(0.0, 0.1, landmarks.shape)
     cov = np.broadcast_to(np.eye(3) * 0.01, (len(landmarks), 3, 3)).copy()
-    rows = {}
-    for name in ("semi_analytic", "finite_difference"):
-        t = time.perf_counter()
-        out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(derivative=name))
-        elapsed = time.perf_counter() - t
-        chi2 = out.statistics.chi2 if out.statistics else float("nan")
-        rows[name] = elapsed
-        print(f"reconciliation, {name}: {elapsed:.2f} s, {len(out.history)} steps, {out.status}, chi2 {chi2:.1f}, "
-              f"residual {out.residual:.1e} of the largest load")
-    print(f"time ratio finite-difference / semi-analytic: {rows['finite_difference'] / rows['semi_analytic']:.1f}"
-          f" (target for ours: under 0.5 s)")
+    runs = {"semi_analytic": [], "finite_difference": []}
+    for seed in SEEDS:
+        noisy = landmarks + np.random.default_rng(seed).normal(0.0, 0.1, landmarks.shape)
+        for name in runs if seed == SEEDS[0] else ("semi_analytic",):
+            t = time.perf_counter()
+            out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(derivative=name))
+            runs[name].append((time.perf_counter() - t, len(out.history)))
+            chi2 = out.statistics.chi2 if out.statistics else float("nan")
+            print(f"reconciliation (seed {seed}), {name}: {runs[name][-1][0]:.2f} s, {len(out.history)} steps, "
+                  f"{out.status}, chi2 {chi2:.1f}, residual {out.residual:.1e} of the largest load, "
+                  f"{out.pinned_bars} bars pinned")
+    ours = statistics.median(t for t, _ in runs["semi_analytic"])
+    steps = statistics.median(k for _, k in runs["semi_analytic"])
+    base, base_steps = runs["finite_difference"][0]
+    same = runs["semi_analytic"][0]
+    print(f"ours: median {ours:.2f} s and {steps:.0f} steps over seeds {SEEDS} (target under 0.5 s); "
+          f"seed {SEEDS[0]}: finite-difference derivative {base:.2f} s / {base_steps} steps against ours "
+          f"{same[0]:.2f} s / {same[1]} steps, ratio {base / same[0]:.1f}")
 
 
 if __name__ == "__main__":
