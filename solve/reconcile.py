@@ -43,6 +43,8 @@ from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_sta
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
 STATIONARY_REPEATS = 3     # first-order stationary steps in a row, strands re-entering, before stopping
+BLOCKED_LIMIT = 4         # blocked re-solves per strand at most in one round (an active set cannot cycle for ever)
+BLOCKED_STEP = 1e-3       # a step shorter than this fraction is blocked: strands leave, the step is solved again
 MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
@@ -275,11 +277,13 @@ def held_bands(coupling, forces, tol: float = 1e-9) -> dict:
 
 
 def _feasible_length(forces, df) -> tuple[float, np.ndarray]:
-    """Largest fraction (<= 1) of the step that keeps F >= 0, and the strands that reach zero."""
+    """Largest fraction (<= 1) of the step that keeps F >= 0, and the strands that reach zero (all that
+    reach it within the first ``BLOCKED_STEP`` of the step when the step is blocked: they leave together)."""
     falling = df < 0
     limits = np.where(falling, -forces / np.where(falling, df, -1.0), np.inf)
     alpha = min(1.0, float(limits.min(initial=np.inf)))
-    return alpha, np.flatnonzero(falling & (limits <= alpha * (1 + 1e-12)))
+    reach = BLOCKED_STEP if alpha < BLOCKED_STEP else alpha * (1 + 1e-12)
+    return alpha, np.flatnonzero(falling & (limits <= reach))
 
 
 class _Point(NamedTuple):
@@ -318,7 +322,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     merit = fit.merit(positions, rotations, forces, point.missing, point.pinned[0] if pins else ())
     gram = None                                   # G' W G, r and G of the current iterate (reset on accept)
     repeats = 0                                   # stationary steps in a row that strands entering kept going
-    for _ in range(iterations):
+    start, blocked = len(history), 0
+    while len(history) - start < iterations and blocked <= BLOCKED_LIMIT * len(forces):
         residual = point.violation() / scale
         strands = problem.fold(point.eq.strands, problem.rider_arms(point.eq.positions[-1])).reshape(-1, len(forces))
         if gram is None:
@@ -338,9 +343,10 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             alpha, leaving = band_alpha, np.array([], dtype=int)
         else:
             reaching = {}
-        if alpha < 1e-3:                              # a bound blocks the step: hold it, release the strand
+        if alpha < BLOCKED_STEP:                      # a bound blocks the step: hold it, release the strands
             active = np.setdiff1d(active, leaving)
             held |= reaching
+            blocked += 1
             continue
         step, df = alpha * step, alpha * df
         new_forces = np.maximum(forces + df, 0.0)
@@ -371,6 +377,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             if damping > 1e14:
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
+    if blocked > BLOCKED_LIMIT * len(forces):
+        return positions, rotations, forces, "max_iterations", f"{blocked} steps blocked by strands reaching zero"
     return positions, rotations, forces, "max_iterations", f"{iterations} steps"
 
 
