@@ -58,7 +58,7 @@ def trial(args):
     out = reconcile(s["model"], s["upright"], s["final"], measured, cov)
     st = out.statistics
     if st is None:
-        return {"converged": False, "steps": len(out.history)}
+        return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
     names = np.asarray(s["model"].lp.layout.landmark_names)[out.landmarks]
     return {"converged": True, "steps": len(out.history), "p": st.p_value, "chi2": st.chi2, "dof": st.dof,
             "suspects": list(names[st.suspects]), "groups": st.group_force_N, "se": st.group_se_N,
@@ -89,6 +89,9 @@ def report(rows, args, elapsed):
     print(f"sigma {args.sigma} mm, misread {args.misread} mm, {args.trials} trials, {elapsed:.0f} s "
           f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
           f"median steps {np.median([r['steps'] for r in rows]):.0f}")
+    failed = [f"{r['status']}: {r['message']}" for r in rows if not r["converged"]]
+    for reason in dict.fromkeys(failed):
+        print(f"  not converged ({failed.count(reason)}): {reason}")
     if not ok:
         return
     p = np.array([r["p"] for r in ok])
