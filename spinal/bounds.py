@@ -36,6 +36,8 @@ MAX_SIGMAS = 100               # sigmas in one study sweep
 MAX_STEPS = 1000               # posture increments (nodes --steps, geometry.steps)
 MAX_INCREMENTS = 1000          # structural --increments
 MAX_CHUNK = 100_000            # trials per chunk
+MAX_ITERATIONS = 100_000       # Gauss-Newton steps of one reconciliation (a converging one takes tens to hundreds)
+MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 
 
@@ -66,6 +68,7 @@ OPTION_RANGES = {
     "sigma_mm": (0.0, READING_SIGMA_MM[1], True), "trials": (1, MAX_TRIALS, False), "seed": (0, 2**63 - 1, False),
     "workers": (1, None, False), "final_step": (1, MAX_STEPS, False), "tolerance": (0.0, 1000.0, True),
     "chunk": (1, MAX_CHUNK, False), "body_weight_N": (0.0, BODY_WEIGHT_N, True),
+    "gross_error_sd": (0.0, MAX_GROSS_ERROR_SD, True), "max_iterations": (1, MAX_ITERATIONS, False),
 }
 
 

@@ -22,7 +22,7 @@ import math
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass
+from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -45,11 +45,15 @@ class StudyPlan:
     noise_on: str
     chunk: int
     config: str            # identity of the model configuration (path and content hash)
+    reconcile: bool = False   # every trial also reconciled (spinal study --reconcile)
 
     def chunks(self) -> list[tuple[int, int, int]]:
         """(sigma index, first trial, stop trial) of every chunk."""
         return [(s, first, min(first + self.chunk, self.trials))
                 for s in range(len(self.sigmas_mm)) for first in range(0, self.trials, self.chunk)]
+
+
+PLAN_DEFAULTS = {f.name: f.default for f in fields(StudyPlan) if f.default is not MISSING}
 
 
 def trial_seed_sequences(seed: int, sigma_index: int, first: int, stop: int) -> list[np.random.SeedSequence]:
@@ -85,13 +89,15 @@ def check_folder(folder: Path, plan: StudyPlan) -> None:
     check_output_folder(folder, "study")
     manifest = folder / "study.json"
     if manifest.exists():
-        earlier = read_state(manifest, dict)
+        # a manifest written before a key with a default existed holds that default
+        earlier = PLAN_DEFAULTS | read_state(manifest, dict)
         remove_stale(folder / "parts", "*.tmp-*", "tmp")
         if earlier != asdict(plan) | {"sigmas_mm": list(plan.sigmas_mm)}:
             differs = [k for k in earlier if earlier.get(k) != (list(plan.sigmas_mm) if k == "sigmas_mm"
                                                                 else asdict(plan).get(k))]
             raise InputError(manifest, "the output folder holds a different study", key=",".join(differs),
-                             expected="the same sigmas, trials, seed, noise and config, or a new --out folder")
+                             expected="the same sigmas, trials, seed, noise, config and --reconcile, "
+                                      "or a new --out folder")
         return
     claim_folder(folder, "study")
     (folder / "parts").mkdir(exist_ok=True)

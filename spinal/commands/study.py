@@ -61,6 +61,18 @@ def register(subparsers) -> None:
                         f"(N mm) (dimensionless, > 0); default {DEFAULT_TOLERANCE:g}")
     p.add_argument("--chunk", type=int, default=DEFAULT_CHUNK, metavar="N",
                    help=f"trials per task and per Parquet part (count, >= 1); default {DEFAULT_CHUNK}")
+    p.add_argument("--reconcile", action="store_true",
+                   help="also reconcile every trial (docs/reconcile.md): its final-posture landmarks adjusted within "
+                        "their covariance until the deformed equilibrium holds without slack; adds the reconciled "
+                        "group forces (N), their errors against the truth, chi2, dof, p, converged, steps and "
+                        "suspects to the trial table and the report. Options from the configuration's [reconcile] "
+                        "section (or defaults); seconds a trial; default off")
+    p.add_argument("--gross-error-sd", dest="gross_error_sd", type=float, default=None, metavar="SD",
+                   help="with --reconcile: normalised adjustment (SD) beyond which a landmark is suspect; "
+                        "default [reconcile] gross_error_sd (4)")
+    p.add_argument("--max-iterations", dest="max_iterations", type=int, default=None, metavar="N",
+                   help="with --reconcile: Gauss-Newton steps of a reconciliation at most (count); "
+                        "default [reconcile] max_iterations (300)")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar (trials per second); default: shown")
     add_out(p, "DIR", "study folder; required", type=Path)
@@ -83,6 +95,10 @@ def check_options(args) -> None:
                          f"{bounds.MAX_TRIALS_TOTAL}", found=f"{len(args.sigma_mm)} x {args.trials}")
     if args.scheduler and args.dask:
         raise InputError(None, "conflicting options", key="--dask", expected="either --dask (local) or --scheduler")
+    for dest, option in (("gross_error_sd", "--gross-error-sd"), ("max_iterations", "--max-iterations")):
+        if getattr(args, dest) is not None and not args.reconcile:
+            raise InputError(None, "option without --reconcile", key=option, expected="also --reconcile",
+                             found=getattr(args, dest))
     if args.out.exists() and not args.out.is_dir():
         raise InputError(args.out, "not a folder", key="--out", expected="a study folder")
     check_output_folder(args.out, "study")
@@ -92,14 +108,17 @@ def check_options(args) -> None:
 
 
 def run(args) -> int:
-    from spinal.study.session import Execution, run_study
+    from spinal.study.session import Execution, Reconcile, run_study
     check_options(args)
     start = time.perf_counter()
     execution = Execution(args.workers, args.scheduler, args.dask, args.chunk, args.progress)
     timing, numbers = run_study(args.config, args.out, args.sigma_mm, args.trials, noise_on=args.noise_on,
                                 seed=args.seed, truth=args.truth, final_step=args.final_step, tolerance=args.tolerance,
-                                execution=execution)
+                                execution=execution,
+                                reconcile=Reconcile(args.reconcile, args.gross_error_sd, args.max_iterations))
     print(f"study: {timing['trials_run']} trial(s) run in {timing['elapsed_s']:.1f} s "
           f"({timing['trials_per_s']:.1f} trials/s, {timing['executor']}); total {time.perf_counter() - start:.1f} s")
     print(numbers["headline"])
+    if "reconciled_headline" in numbers:
+        print(numbers["reconciled_headline"])
     return 0

@@ -7,42 +7,55 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from spinal.study.reconciled import PREFIX as RECONCILED
 from spinal.study.summary import group_names
 
 
 def write_figures(folder: Path, frame: pd.DataFrame, summary: pd.DataFrame, tolerance_N: float,
                   truth_group_force_N: dict | None = None) -> list[Path]:
-    """group_force_error.png, feasible_fraction.png, slack.png, forces.png in ``folder`` (atomically)."""
+    """group_force_error.png, feasible_fraction.png, slack.png, forces.png in ``folder`` (atomically),
+    and reconciled_group_force_error.png for a study with ``--reconcile``."""
     import matplotlib
     matplotlib.use("Agg")
     folder.mkdir(parents=True, exist_ok=True)
-    return [_save(group_error_figure(summary, truth_group_force_N or {}), folder / "group_force_error.png"),
-            _save(feasible_figure(summary), folder / "feasible_fraction.png"),
-            _save(slack_figure(summary, tolerance_N), folder / "slack.png"),
-            _save(forces_figure(frame), folder / "forces.png")]
+    truth = truth_group_force_N or {}
+    paths = [_save(group_error_figure(summary, truth), folder / "group_force_error.png"),
+             _save(feasible_figure(summary), folder / "feasible_fraction.png"),
+             _save(slack_figure(summary, tolerance_N), folder / "slack.png"),
+             _save(forces_figure(frame), folder / "forces.png")]
+    if RECONCILED + "converged_fraction" in summary.columns:
+        figure = group_error_figure(summary, truth, RECONCILED, "reconciled muscle-force error (converged trials)")
+        paths.append(_save(figure, folder / "reconciled_group_force_error.png"))
+    return paths
 
 
-def group_error_figure(summary: pd.DataFrame, truth_group_force_N: dict):
+def group_error_figure(summary: pd.DataFrame, truth_group_force_N: dict, prefix: str = "",
+                       title: str = "muscle-force error against geometric accuracy (median, 5-95 %)"):
     """The main outcome: |error| of the total and of each group the truth uses, % of the truth,
-    median and 5-95 % band against sigma (log-log), with the 10 % and 20 % lines."""
+    median and 5-95 % band against sigma (log-log), with the 10 % and 20 % lines; of the slack LP
+    (prefix "") or of the reconciliation (``reconciled_``)."""
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     s = summary["sigma_mm"].to_numpy()
     total = sum(truth_group_force_N.values())
     active = [g for g, f in truth_group_force_N.items() if f > 1e-3 * total]
-    for g in ["total"] + active:
-        cols = [summary[f"force_error_{g}_pct_q{q}"].abs() for q in ("05", "50", "95")]
-        low = np.where(np.sign(summary[f"force_error_{g}_pct_q05"]) != np.sign(summary[f"force_error_{g}_pct_q95"]),
+    drawn = [g for g in ["total"] + active if summary[f"{prefix}force_error_{g}_pct_q50"].notna().any()]
+    for g in drawn:
+        name = f"{prefix}force_error_{g}_pct"
+        cols = [summary[f"{name}_q{q}"].abs() for q in ("05", "50", "95")]
+        low = np.where(np.sign(summary[f"{name}_q05"]) != np.sign(summary[f"{name}_q95"]),
                        np.nan, np.minimum(cols[0], cols[2]))
         truth_N = total if g == "total" else truth_group_force_N[g]
         line, = ax.plot(s, cols[1], marker="o", lw=2 if g == "total" else 1, label=f"{g} (truth {truth_N:.0f} N)")
         ax.fill_between(s, low, np.maximum(cols[0], cols[2]), color=line.get_color(), alpha=0.15)
     for limit in (10, 20):
         ax.axhline(limit, color="k", lw=0.8, ls=":")
-    ax.set(xscale="log", yscale="log", xlabel="sigma (mm, SD of the landmark error)",
-           ylabel="|group force - truth| (% of truth)",
-           title="muscle-force error against geometric accuracy (median, 5-95 %)")
-    ax.legend(fontsize=7)
+    ax.set(xscale="log", yscale="log" if drawn else "linear", xlabel="sigma (mm, SD of the landmark error)",
+           ylabel="|group force - truth| (% of truth)", title=title)
+    if drawn:
+        ax.legend(fontsize=7)
+    else:                                   # e.g. no reconciliation converged
+        ax.text(0.5, 0.5, "no force errors: no trial has forces", transform=ax.transAxes, ha="center")
     return fig
 
 

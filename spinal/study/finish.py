@@ -9,8 +9,9 @@ import numpy as np
 
 from spinal.output import write_atomic, write_text_atomic
 from spinal.study.figures import write_figures
+from spinal.study.reconciled import PREFIX as RECONCILED
 from spinal.study.record import write_recording
-from spinal.study.report import headline, report_markdown
+from spinal.study.report import headline, reconciled_headline, report_markdown
 from spinal.study.spec import StudySpec
 from spinal.study.summary import accuracy_thresholds, summarise, threshold
 from spinal.study.trials import TrialContext, closure_half_width, linearised_prediction, worker_context
@@ -51,6 +52,9 @@ def finish_study(out: Path, spec: StudySpec, plan) -> dict:
     ctx = worker_context(spec)
     info = study_info(ctx, plan, summary, prediction)
     info["headline"] = headline(summary, info)
+    if spec.reconcile is not None:
+        info["reconciled_accuracy_thresholds"] = accuracy_thresholds(summary, RECONCILED)
+        info["reconciled_headline"] = reconciled_headline(summary, info)
     report = report_markdown(summary, info)
     write_text_atomic(out / "report.md", report)
     write_figures(out / "figures", frame, summary, spec.tolerance * ctx.force_scale_N, info["truth_group_force_N"])
@@ -59,6 +63,10 @@ def finish_study(out: Path, spec: StudySpec, plan) -> dict:
                       "closes_95_fraction": summary["closes_95_fraction"].tolist(),
                       "within_10pct_fraction": summary["within_10pct_fraction"].tolist(),
                       "within_20pct_fraction": summary["within_20pct_fraction"].tolist()}
+    if spec.reconcile is not None:
+        numbers |= {RECONCILED + name: summary[RECONCILED + name].tolist()
+                    for name in ("converged_fraction", "p_below_05_fraction", "within_10pct_fraction",
+                                 "within_20pct_fraction", "force_error_total_pct_q50")}
     write_recording(out / "recording.rrd", spec, plan, frame, summary, report, numbers)
     write_text_atomic(out / "summary.json", json.dumps(numbers, indent=2, sort_keys=True))
     return numbers

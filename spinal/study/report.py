@@ -42,6 +42,19 @@ def headline(summary: pd.DataFrame, info: dict) -> str:
             f"{row.force_error_total_pct_q95:+.0f} %; {groups}){at4}; {need}.")
 
 
+def _signed(value: float, digits: str = ".3g") -> str:
+    """A signed number, or n/a for NaN (no trial had a value)."""
+    return f"{value:+{digits}}" if np.isfinite(value) else "n/a"
+
+
+def error_cell(r: pd.Series, group: str, prefix: str = "") -> str:
+    """Median force error of a group (N and % of the truth) and its 5-95 % interval (%), of the slack
+    LP (prefix "") or of the reconciliation (``reconciled_``), from a summary row."""
+    name = f"{prefix}force_error_{group}"
+    return (f"{_signed(r[f'{name}_N_q50'])} N ({_signed(r[f'{name}_pct_q50'])} %) "
+            f"[{_signed(r[f'{name}_pct_q05'])}, {_signed(r[f'{name}_pct_q95'])} %]")
+
+
 def outcome_table_lines(summary: pd.DataFrame, info: dict) -> list[str]:
     """Per sigma: error of the total and of each group the truth uses, median [5-95 %], N and %."""
     truth = info["truth_group_force_N"]
@@ -50,10 +63,8 @@ def outcome_table_lines(summary: pd.DataFrame, info: dict) -> list[str]:
     lines = ["| sigma mm | total (truth {:.4g} N) | ".format(info["truth_total_force_N"]) + head
              + " | all groups within 10 % / 20 % [95 %] | closes within uncertainty [95 %] |",
              "|---|---|" + "---|" * len(active) + "---|---|"]
-    cell = lambda r, g: (f"{r[f'force_error_{g}_N_q50']:+.3g} N ({r[f'force_error_{g}_pct_q50']:+.3g} %) "  # noqa: E731
-                         f"[{r[f'force_error_{g}_pct_q05']:+.3g}, {r[f'force_error_{g}_pct_q95']:+.3g} %]")
     for _, r in summary.iterrows():
-        lines.append(f"| {r.sigma_mm:g} | {cell(r, 'total')} | " + " | ".join(cell(r, g) for g in active)
+        lines.append(f"| {r.sigma_mm:g} | {error_cell(r, 'total')} | " + " | ".join(error_cell(r, g) for g in active)
                      + f" | {r.within_10pct_fraction:.2f} [{r.within_10pct_low:.2f}, {r.within_10pct_high:.2f}] / "
                        f"{r.within_20pct_fraction:.2f} [{r.within_20pct_low:.2f}, {r.within_20pct_high:.2f}] | "
                        f"{r.closes_95_fraction:.3f} [{r.closes_95_low:.3f}, {r.closes_95_high:.3f}] |")
@@ -87,6 +98,55 @@ def outcome_lines(summary: pd.DataFrame, info: dict) -> list[str]:
             "Slack of the ordinary (weighted-slack) deformed LP, as a fraction of body weight (median largest "
             "force slack): " + ", ".join(f"{r.sigma_mm:g} mm: {r.largest_slack_force_BW_q50:.3g} BW"
                                          for _, r in summary.iterrows()) + ".", ""]
+
+
+def _accuracy_text(thresholds: dict) -> str:
+    """'below sigma = x (95 % interval a to b)' for within 10 % and 20 % (:func:`accuracy_thresholds`)."""
+    ten, twenty = thresholds["within_10pct"], thresholds["within_20pct"]
+    return (f"within 10 % of the truth in 90 % of trials below sigma = {_mm(ten['sigma_mm'])} (95 % interval "
+            f"{_mm(ten['low_mm'])} to {_mm(ten['high_mm'])}), within 20 % below {_mm(twenty['sigma_mm'])} "
+            f"({_mm(twenty['low_mm'])} to {_mm(twenty['high_mm'])})")
+
+
+def reconciled_headline(summary: pd.DataFrame, info: dict) -> str:
+    """The reconciliation's answer in one sentence: its total-force error against the slack LP's at
+    0.1 mm (or the smallest sigma studied), how often it converged, the accuracy its group forces need."""
+    row = _pick(summary, 0.1)
+    row = summary.iloc[0] if row is None else row
+    median, low, high = (_signed(row[f"reconciled_force_error_total_pct_q{q}"], ".2g") for q in ("50", "05", "95"))
+    return (f"Reconciled: at SD {row.sigma_mm:g} mm the reconciled total muscle force is off by {median} % "
+            f"(90 % of converged trials {low} to {high} %) against {_signed(row.force_error_total_pct_q50)} % "
+            "for the slack LP; "
+            f"converged in {row.reconciled_converged_fraction:.2f} of the trials; the reconciled group forces are "
+            f"{_accuracy_text(info['reconciled_accuracy_thresholds'])}.")
+
+
+def reconciled_lines(summary: pd.DataFrame, info: dict) -> list[str]:
+    """Per sigma: reconciled and slack-LP muscle-force errors side by side, convergence and the global test."""
+    groups = ["total"] + active_groups(info)
+    lines = ["## Reconciled against the slack LP (`--reconcile`)", "", info["reconciled_headline"], "",
+             "Every trial's final-posture landmarks are reconciled (docs/reconcile.md): moved as little as their "
+             "covariance allows until the deformed equilibrium holds without slack, the fitted upright poses held. "
+             "Per sigma: the error of each group's force and of the total against the truth, slack LP / reconciled "
+             "(median, [5 %, 95 %]; the reconciled ones over the converged trials), the fraction of trials whose "
+             "reconciliation converged, and of those the fraction the global chi-square test rejects at 5 % "
+             "(nominally 5 %; the inequality constraints make the nominal distribution a mixture). A trial whose "
+             "reconciliation did not converge has no reconciled forces and counts as not within 10 % / 20 %.",
+             f"Slack LP: the group forces are {_accuracy_text(info['accuracy_thresholds'])}.", "",
+             "| sigma mm | converged [95 %] | p < 0.05 of converged [95 %] | chi2/dof, steps (median) | "
+             + " | ".join(f"{g}: slack LP / reconciled" for g in groups)
+             + " | within 10 % / 20 %: slack LP / reconciled |",
+             "|---|---|---|---|" + "---|" * len(groups) + "---|"]
+    for _, r in summary.iterrows():
+        lines.append(
+            f"| {r.sigma_mm:g} | {r.reconciled_converged_fraction:.2f} [{r.reconciled_converged_low:.2f}, "
+            f"{r.reconciled_converged_high:.2f}] | {r.reconciled_p_below_05_fraction:.2f} "
+            f"[{r.reconciled_p_below_05_low:.2f}, {r.reconciled_p_below_05_high:.2f}] | "
+            f"{r.reconciled_chi2_per_dof_q50:.3g}, {r.reconciled_steps_q50:.0f} | "
+            + " | ".join(f"{error_cell(r, g)} / {error_cell(r, g, 'reconciled_')}" for g in groups)
+            + f" | {r.within_10pct_fraction:.2f} / {r.reconciled_within_10pct_fraction:.2f}, "
+              f"{r.within_20pct_fraction:.2f} / {r.reconciled_within_20pct_fraction:.2f} |")
+    return lines + [""]
 
 
 def answer_lines(summary: pd.DataFrame, info: dict) -> list[str]:
@@ -198,7 +258,10 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
              "good enough, or +-0.1 mm)? The thesis (ch. 10.4, ch. 11 point 2) asked whether the "
              "deformed-posture equilibrium closes; a closing solve is not a correct one (the muscles absorb "
              "the errors), so the answer here is the error of the muscle forces against the truth.", ""]
-    lines += outcome_lines(summary, info) + setup_lines(info)
+    lines += outcome_lines(summary, info)
+    if "reconciled_headline" in info:
+        lines += reconciled_lines(summary, info)
+    lines += setup_lines(info)
     lines += ["## Closure against a fixed tolerance (the thesis's test)", "",
               "Set by the tolerance, not by the physics: with disc stiffnesses of 1000-1800 N/mm any tolerance "
               "maps to some sigma. Kept for comparison with the thesis.", ""] + answer_lines(summary, info) + [""]
@@ -210,7 +273,8 @@ def report_markdown(summary: pd.DataFrame, info: dict) -> str:
               f"and moment error {prediction['applied_moment_rms_per_mm']:.4g} N mm per mm of sigma. "
               "Beside the Monte Carlo values in the table: they agree while the fits stay linear; where the "
               "Monte Carlo value departs, the pose errors are no longer small (bars switching, large rotations).",
-              "", "Figures: figures/group_force_error.png (the main outcome), figures/feasible_fraction.png, "
+              "", "Figures: figures/group_force_error.png (the main outcome; with --reconcile "
+              "figures/reconciled_group_force_error.png beside it), figures/feasible_fraction.png, "
               "figures/slack.png, figures/forces.png. "
               "Trial table: trials.parquet; per sigma: summary.csv; recording: recording.rrd.", ""]
     return "\n".join(lines)

@@ -16,6 +16,7 @@ import pandas as pd
 
 from geometry.rotations import quaternion_to_matrix
 from solve.chain import ChainSettings
+from solve.reconcile import ReconcileOptions
 from spinal.config import chain_settings, input_files
 from spinal.errors import InputError
 from stereo.dlt import ProjectiveGeometry
@@ -38,6 +39,7 @@ class StudySpec:
     tolerance : feasibility tolerance relative to the slack scales (dimensionless)
     body_weight_N : the subject's body weight (slack also reported as a fraction of it)
     closure_level : joint coverage of the whitened box of the uncertainty-based closure test
+    reconcile : the options of every trial's reconciliation (``spinal study --reconcile``), None: off
     key : identity of the spec (content hash), used to cache the worker state
     """
 
@@ -55,6 +57,7 @@ class StudySpec:
     truth_label: str = ""
     body_weight_N: float = float("nan")
     closure_level: float = CLOSURE_LEVEL
+    reconcile: ReconcileOptions | None = None
 
 
 def truth_poses(path: Path, bodies: pd.DataFrame, final_step: int | None) -> tuple[np.ndarray, np.ndarray, int]:
@@ -80,8 +83,11 @@ def content_hash(*parts) -> str:
 
 
 def build_spec(config, truth_path: Path, final_step: int | None, noise_on: str,
-               tolerance: float = DEFAULT_TOLERANCE) -> StudySpec:
-    """The study's spec from a run configuration (spinal.config.RunConfig) and a truth posture file."""
+               tolerance: float = DEFAULT_TOLERANCE, reconcile: ReconcileOptions | None = None) -> StudySpec:
+    """The study's spec from a run configuration (spinal.config.RunConfig) and a truth posture file.
+
+    reconcile : options of the per-trial reconciliation, None for none; part of the study's identity
+    """
     from spinal.subject import load_subject
     from stereo.setup import StereoSetup
     if noise_on not in NOISE_TARGETS:
@@ -92,8 +98,9 @@ def build_spec(config, truth_path: Path, final_step: int | None, noise_on: str,
     positions, rotations, final = truth_poses(truth_path, subject.bodies, final_step)
     tables = {k: getattr(subject, k) for k in ("bodies", "landmarks", "muscles", "couplings", "elements", "discs")}
     files = input_files(config) + [truth_path]       # every input file, by content: a changed one is another study
-    key = content_hash(*files, final, noise_on, tolerance)
+    # a study without reconciliation keeps the identity it had before the option existed (it resumes)
+    key = content_hash(*files, final, noise_on, tolerance, *([] if reconcile is None else [reconcile]))
     geometry = setup.geometry if setup.mode == "ideal" else ProjectiveGeometry(setup.projection_matrices)
     return StudySpec(tables, chain_settings(config), positions, rotations, noise_on, geometry, setup.view,
                      tuple(setup.origin_mm), tolerance, 0.0, key, f"{truth_path.name} steps 0..{final}",
-                     float(subject.body_weight_N))
+                     float(subject.body_weight_N), reconcile=reconcile)

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pandas as pd
 
+from spinal.study.reconciled import P_LEVEL
+from spinal.study.reconciled import PREFIX as RECONCILED
 from spinal.study_exec import threshold_sigma, wilson_interval
 
 QUANTILES = (0.05, 0.5, 0.95)
@@ -14,11 +16,12 @@ WITHIN = (0.10, 0.20)              # group forces within 10 % and 20 % of the tr
 IN_MOST_TRIALS = 0.9               # ... in 90 % of the trials
 
 
-def group_names(frame: pd.DataFrame) -> list[str]:
-    """Muscle groups present in a trial table (from its force_<group>_N columns)."""
-    return [c[len("force_"):-len("_N")] for c in frame.columns
-            if c.startswith("force_") and c.endswith("_N") and not c.startswith("force_error_")
-            and c != "force_total_N"]
+def group_names(frame: pd.DataFrame, prefix: str = "") -> list[str]:
+    """Muscle groups present in a trial table (from its <prefix>force_<group>_N columns)."""
+    head = prefix + "force_"
+    return [c[len(head):-len("_N")] for c in frame.columns
+            if c.startswith(head) and c.endswith("_N") and not c.startswith(head + "error_")
+            and c != head + "total_N"]
 
 
 def summarise(frame: pd.DataFrame, prediction: dict) -> pd.DataFrame:
@@ -46,6 +49,8 @@ def summarise(frame: pd.DataFrame, prediction: dict) -> pd.DataFrame:
             spread = values.std(ddof=1) / abs(values.mean()) if n > 1 and values.mean() else math.nan
             row[f"force_cv_{g}"] = float(spread)
         row |= accuracy_row(part)
+        if RECONCILED + "converged" in part.columns:
+            row |= reconciled_row(part)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -54,33 +59,59 @@ def _quantiles(values: pd.Series, name: str) -> dict:
     return {f"{name}_q{int(round(q * 100)):02d}": float(values.quantile(q)) for q in QUANTILES}
 
 
-def accuracy_row(part: pd.DataFrame) -> dict:
-    """The main outcome at one sigma: muscle-force errors against the truth, the closure fraction.
+def _fraction(hits: int, n: int, name: str) -> dict:
+    """``name``_fraction with its 95 % Wilson interval (``_low``, ``_high``)."""
+    low, high = wilson_interval(hits, n)
+    return {f"{name}_fraction": hits / n if n else math.nan, f"{name}_low": low, f"{name}_high": high}
 
-    Quantiles (5/50/95 %) of every group's and the total's force error (N and % of the truth);
-    the fraction of trials whose group forces are all within 10 % and 20 % of the truth
-    (``group_error_max_rel``) and of trials that close within the known reactions' uncertainty
-    (``closes_95``), each with its 95 % Wilson interval; the slack as a fraction of body weight.
+
+def force_accuracy(part: pd.DataFrame, prefix: str = "") -> dict:
+    """Muscle-force errors against the truth at one sigma, of the slack LP (prefix "") or of the
+    reconciliation (``reconciled_``).
+
+    Quantiles (5/50/95 %) of every group's and the total's force error (N and % of the truth; NaN
+    rows, a reconciliation that did not converge, left out), of ``group_error_max_rel``, and the
+    fraction of all trials whose group forces are all within 10 % and 20 % of the truth (a trial
+    without forces counts as not within), with its 95 % Wilson interval.
     """
     n, row = len(part), {}
-    for g in group_names(part) + ["total"]:
-        row |= _quantiles(part[f"force_error_{g}_N"], f"force_error_{g}_N")
-        row |= _quantiles(part[f"force_error_{g}_pct"], f"force_error_{g}_pct")
+    for g in group_names(part, prefix) + ["total"]:
+        for unit in ("N", "pct"):
+            name = f"{prefix}force_error_{g}_{unit}"
+            row |= _quantiles(part[name], name)
     for limit in WITHIN:
-        ok = int((part["group_error_max_rel"] <= limit).sum())
-        tag = f"within_{int(round(limit * 100))}pct"
-        row[f"{tag}_fraction"] = ok / n
-        row[f"{tag}_low"], row[f"{tag}_high"] = wilson_interval(ok, n)
-    closes = int(part["closes_95"].sum())
-    row["closes_95_fraction"] = closes / n
-    row["closes_95_low"], row["closes_95_high"] = wilson_interval(closes, n)
-    for column in ("largest_slack_force_BW", "total_slack_force_BW", "group_error_max_rel"):
+        ok = int((part[prefix + "group_error_max_rel"] <= limit).sum())
+        row |= _fraction(ok, n, f"{prefix}within_{int(round(limit * 100))}pct")
+    return row | _quantiles(part[prefix + "group_error_max_rel"], prefix + "group_error_max_rel")
+
+
+def accuracy_row(part: pd.DataFrame) -> dict:
+    """The main outcome at one sigma: the slack LP's muscle-force errors (:func:`force_accuracy`),
+    the fraction of trials that close within the known reactions' uncertainty (``closes_95``,
+    with its 95 % Wilson interval) and the slack as a fraction of body weight."""
+    row = force_accuracy(part) | _fraction(int(part["closes_95"].sum()), len(part), "closes_95")
+    for column in ("largest_slack_force_BW", "total_slack_force_BW"):
         row |= _quantiles(part[column], column)
     return row
 
 
-def accuracy_thresholds(summary: pd.DataFrame) -> dict:
-    """Sigma (mm) at which the group forces are within 10 % / 20 % of the truth in 90 % of trials.
+def reconciled_row(part: pd.DataFrame) -> dict:
+    """The reconciliation at one sigma: its muscle-force errors (:func:`force_accuracy`), the
+    fraction of trials that converged and, of those, the fraction the global test rejects
+    (p < 0.05), each with its 95 % Wilson interval; quantiles of chi2 / dof, steps and suspects."""
+    converged = part[part[RECONCILED + "converged"].astype(bool)]
+    row = force_accuracy(part, RECONCILED) | _fraction(len(converged), len(part), RECONCILED + "converged")
+    row |= _fraction(int((converged[RECONCILED + "p_value"] < P_LEVEL).sum()), len(converged),
+                     RECONCILED + "p_below_05")
+    row |= _quantiles(part[RECONCILED + "chi2"] / part[RECONCILED + "dof"], RECONCILED + "chi2_per_dof")
+    for column in ("steps", "suspects"):
+        row |= _quantiles(part[RECONCILED + column], RECONCILED + column)
+    return row
+
+
+def accuracy_thresholds(summary: pd.DataFrame, prefix: str = "") -> dict:
+    """Sigma (mm) at which the group forces are within 10 % / 20 % of the truth in 90 % of trials,
+    of the slack LP (prefix "") or of the reconciliation (``reconciled_``).
 
     Interpolated in log sigma where the fraction crosses 0.9; the interval is where the Wilson
     bounds cross it (the high bound crosses at the larger sigma). NaN where not crossed.
@@ -89,9 +120,10 @@ def accuracy_thresholds(summary: pd.DataFrame) -> dict:
     out = {}
     for limit in WITHIN:
         tag = f"within_{int(round(limit * 100))}pct"
-        out[tag] = {"sigma_mm": threshold_sigma(s, summary[f"{tag}_fraction"].to_numpy(), IN_MOST_TRIALS),
-                    "low_mm": threshold_sigma(s, summary[f"{tag}_low"].to_numpy(), IN_MOST_TRIALS),
-                    "high_mm": threshold_sigma(s, summary[f"{tag}_high"].to_numpy(), IN_MOST_TRIALS)}
+        column = prefix + tag
+        out[tag] = {"sigma_mm": threshold_sigma(s, summary[f"{column}_fraction"].to_numpy(), IN_MOST_TRIALS),
+                    "low_mm": threshold_sigma(s, summary[f"{column}_low"].to_numpy(), IN_MOST_TRIALS),
+                    "high_mm": threshold_sigma(s, summary[f"{column}_high"].to_numpy(), IN_MOST_TRIALS)}
     return out
 
 

@@ -13,7 +13,9 @@ One trial (:func:`trial_chunk`, a chunk of trials at one sigma):
    with known reactions and slack (thesis Fig. 77, 10.5);
 5. metrics against the truth's own chain run (:func:`geometry_metrics`, :func:`chain_metrics`): the
    error of each muscle group's total force and of the total muscle force (the main outcome), the
-   slack, and the uncertainty-based closure test (:func:`closure_metrics`).
+   slack, and the uncertainty-based closure test (:func:`closure_metrics`);
+6. with ``spec.reconcile`` (``spinal study --reconcile``), the reconciliation of the final posture
+   (:func:`reconciled_metrics`, :mod:`spinal.study.reconciled`) and the same force errors of its forces.
 
 The two LPs each keep their own HiGHS object and every trial starts from a fixed basis
 (upright: the truth's; deformed: a reference trial's per sigma, :func:`start_basis`), so that a
@@ -29,8 +31,10 @@ from scipy.stats import norm
 
 from geometry.nodes import body_model, fit_postures, world_points
 from geometry.pose import pose_errors
-from solve.chain import ChainResult
+from solve.chain import ChainResult, CompleteModel
 from solve.sensitivity import StudyModel, applied_jacobian, equilibrant
+from spinal.reconciliation import reconcile_posture
+from spinal.study.reconciled import reconciliation_columns
 from spinal.study.spec import StudySpec
 from stereo.dlt import project_pair, reconstruct_pair
 from stereo.frames import to_anatomical, to_stereo
@@ -38,6 +42,7 @@ from stereo.frames import to_anatomical, to_stereo
 REFERENCE_ENTROPY = 20_261_213     # root of the reference trial's seed (start basis of the deformed LP)
 IDLE_SHARE = 0.05                  # a group under this share of the truth's total is judged against it
 ACTIVE_SHARE = 1e-3                # a group over this share of the truth's total gets a % error
+MODEL_TABLES = ("bodies", "landmarks", "muscles", "couplings", "elements", "discs")   # CompleteModel's order
 
 
 # ----------------------------------------------------------------------------------------------
@@ -66,6 +71,7 @@ class TrialContext:
     total_moment_scale_Nmm: float
     deformed_start: dict = field(default_factory=dict)    # sigma -> pinned basis of the deformed LP
     row_sd_per_mm: np.ndarray | None = None   # (6 M,) SD of each deformed-LP equation's known wrench per mm
+    reconcile_model: CompleteModel | None = None   # the reconciliation's own model (its own HiGHS object)
 
 
 _CONTEXTS: dict[str, TrialContext] = {}
@@ -82,8 +88,7 @@ def worker_context(spec: StudySpec) -> TrialContext:
 def build_context(spec: StudySpec) -> TrialContext:
     """Build the model, run the truth once (its bases become every trial's start) and the scales."""
     t = spec.tables
-    model = StudyModel(t["bodies"], t["landmarks"], t["muscles"], t["couplings"], t["elements"], t["discs"],
-                       spec.settings)
+    model = StudyModel(*(t[k] for k in MODEL_TABLES), spec.settings)
     bodies = body_model(t["bodies"], t["landmarks"])
     truth = model.run(spec.truth_positions, spec.truth_rotations, spec.flexion_fraction, tables=False)
     if truth.deformed.status != "optimal" or truth.upright.status != "optimal":
@@ -101,10 +106,13 @@ def build_context(spec: StudySpec) -> TrialContext:
     group_of = np.array([groups.index(g) for g in model.lp.layout.strand_groups])
     wrench = equilibrant(model, spec.truth_positions, spec.truth_rotations)
     f_norm, m_norm = np.linalg.norm(wrench[:, :3], axis=1), np.linalg.norm(wrench[:, 3:], axis=1)
+    # a plain model for the reconciliation: the pinned bases of the slack LPs stay as they are
+    reconciler = None if spec.reconcile is None else CompleteModel(*(t[k] for k in MODEL_TABLES), spec.settings)
     return TrialContext(spec, model, bodies, truth_points, clean, truth,
                         np.flatnonzero(~bodies.ground), np.flatnonzero(bodies.ground), np.flatnonzero(~ground_chain),
                         groups, group_of, np.bincount(group_of, truth.deformed.strand_force_N, len(groups)),
-                        float(f_norm.max()), float(m_norm.max()), float(f_norm.sum()), float(m_norm.sum()))
+                        float(f_norm.max()), float(m_norm.max()), float(f_norm.sum()), float(m_norm.sum()),
+                        reconcile_model=reconciler)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -328,8 +336,31 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
         row["feasible"] = chain.pop("feasible")
         row |= closure_metrics(ctx, sigma_mm, positions[t], rotations[t], result)
         row |= {k: float(v[t]) for k, v in geometry.items()} | chain
+        if spec.reconcile is not None:
+            row |= reconciled_metrics(ctx, positions[t], rotations[t], measured[t], covariance[t])
         rows.append(row)
     return rows
+
+
+def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance) -> dict:
+    """The reconciled columns of one trial (:mod:`spinal.study.reconciled`).
+
+    positions : (S, B, 3) mm, rotations : (S, B, 3, 3): the trial's fitted poses (step 0 held, the
+    last step the start); measured : (S, L, 3) mm and covariance : (S, L, 3, 3) mm^2: its noisy
+    landmarks, of which the final posture's are reconciled. The reconciliation is
+    :func:`spinal.reconciliation.reconcile_posture` (``solve.reconcile.reconcile``) on the worker's
+    own model, whose solver is restarted cold first, with one BLAS thread: the outcome of a
+    reconciliation near its convergence test changes with the rounding of a multi-threaded BLAS
+    (converged or stalled on the same trial), so one thread makes it a function of the trial only,
+    whatever the machine and the number of workers (and 2 workers on 2 cores do not oversubscribe them).
+    """
+    from threadpoolctl import threadpool_limits
+    ctx.reconcile_model.lp.solver.reset()
+    with threadpool_limits(limits=1, user_api="blas"):
+        rec = reconcile_posture(ctx.reconcile_model, positions, rotations, measured[-1], covariance[-1],
+                                ctx.spec.reconcile)
+    forces = force_error_metrics(ctx, rec.strand_force_N if rec.converged else None)
+    return reconciliation_columns(rec, forces, ctx.group_names)
 
 
 def sampled_trial(spec: StudySpec, sigma_mm: float, seed: np.random.SeedSequence):

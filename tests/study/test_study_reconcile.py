@@ -1,0 +1,185 @@
+"""``spinal study --reconcile``: the flag and its options, the reconciled columns, non-converged trials,
+the report, identity and resume, and results independent of the number of workers."""
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from solve.reconcile import ReconcileOptions
+from spinal.cli import build_parser, main
+from spinal.config import ReconcileConfig, load_config
+from spinal.study import build_spec, trial_chunk
+from spinal.study.session import Reconcile
+from spinal.study_exec import StudyPlan, collect, execute, trial_seed_sequences
+from tests.study.study_helpers import CONFIG, SAMPLE
+
+TRUTH = SAMPLE / "postures" / "consistent_small.csv"      # self-consistent: closes with zero slack exactly
+BASE = ["study", str(CONFIG), "--truth", str(TRUTH), "--no-progress"]
+SIGMAS = (0.03, 0.1)
+TRIALS = 3
+
+
+@pytest.fixture(scope="module")
+def reconciled_study(tmp_path_factory):
+    """2 sigmas x 3 trials, every trial reconciled (serial)."""
+    out = tmp_path_factory.mktemp("reconciled") / "out"
+    argv = BASE + ["--sigma-mm", str(SIGMAS[0]), "--sigma-mm", str(SIGMAS[1]), "--trials", str(TRIALS),
+                   "--seed", "4", "--chunk", "2", "--reconcile", "--out", str(out)]
+    assert main(argv) == 0
+    return out, argv
+
+
+def cli(argv):
+    """Exit status of ``spinal ARGV`` (argparse's own errors raise SystemExit)."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def test_the_flag_parses_and_is_off_by_default():
+    parser = build_parser()
+    args = parser.parse_args(BASE + ["--sigma-mm", "0.1", "--trials", "2", "--out", "x"])
+    assert args.reconcile is False and args.gross_error_sd is None and args.max_iterations is None
+    args = parser.parse_args(BASE + ["--sigma-mm", "0.1", "--trials", "2", "--reconcile", "--max-iterations", "5",
+                                     "--gross-error-sd", "3.5", "--out", "x"])
+    assert args.reconcile is True and args.max_iterations == 5 and args.gross_error_sd == 3.5
+
+
+def test_options_come_from_the_reconcile_section_with_the_command_line_over_it():
+    config = load_config(CONFIG)
+    assert Reconcile(False).options(config) is None
+    assert Reconcile(True).options(config) == ReconcileOptions()          # the sample's section holds the defaults
+    edited = replace(config, reconcile=ReconcileConfig(gross_error_sd=3.0, max_iterations=7, bar_rounds=2, tol=1e-7))
+    assert Reconcile(True).options(edited) == ReconcileOptions(gross_error_sd=3.0, max_iterations=7, bar_rounds=2,
+                                                               tol=1e-7)
+    assert Reconcile(True, 5.0, 9).options(edited) == ReconcileOptions(gross_error_sd=5.0, max_iterations=9,
+                                                                       bar_rounds=2, tol=1e-7)
+
+
+def test_reconciliation_is_part_of_the_study_identity():
+    config = load_config(CONFIG)
+    keys = {build_spec(config, TRUTH, None, "landmarks", 1e-3, options).key
+            for options in (None, ReconcileOptions(), ReconcileOptions(max_iterations=1))}
+    assert len(keys) == 3
+
+
+def test_reconciled_columns_exist_with_sane_values(reconciled_study):
+    out, _ = reconciled_study
+    trials = pd.read_parquet(out / "trials.parquet")
+    assert len(trials) == len(SIGMAS) * TRIALS
+    groups = ["multifidus", "semispinalis", "longissimus"]
+    names = {"reconciled_force_total_N", "reconciled_force_error_total_N", "reconciled_force_error_total_pct",
+             "reconciled_chi2", "reconciled_dof", "reconciled_p_value", "reconciled_converged", "reconciled_steps",
+             "reconciled_suspects", "reconciled_status", "reconciled_group_error_max_rel"}
+    names |= {f"reconciled_{kind}_{g}_{unit}" for g in groups for kind, unit in
+              (("force", "N"), ("force_error", "N"), ("force_error", "pct"), ("se", "N"))}
+    assert names <= set(trials.columns)
+    assert trials["reconciled_converged"].dtype == bool and (trials["reconciled_steps"] >= 1).all()
+    done = trials[trials["reconciled_converged"]]
+    assert len(done) >= 1, trials["reconciled_status"].tolist()   # at these sigmas about 2 in 3 converge
+    assert (done["reconciled_status"] == "converged").all()
+    assert (done["reconciled_chi2"] > 0).all() and (done["reconciled_dof"] > 0).all()
+    assert done["reconciled_p_value"].between(0, 1).all() and (done["reconciled_suspects"] >= 0).all()
+    # the group errors are the slack LP's definition applied to the reconciled forces
+    for g in groups:
+        truth = done[f"force_{g}_N"] - done[f"force_error_{g}_N"]
+        assert np.allclose(done[f"reconciled_force_{g}_N"] - truth, done[f"reconciled_force_error_{g}_N"],
+                           rtol=0, atol=1e-9)
+    # the main outcome: the slack LP lets the muscles absorb the geometric error (its total +46..+91 % of
+    # the 533 N at 0.03 mm, +170..+408 % at 0.1 mm in these trials); the reconciled total stays within
+    # +5..+12 % and +8..+15 % (converged trials; other seeds: +2.5..+6.5 %, +12..+23 %). Bounds at about
+    # twice the largest measured, and the slack LP at least twice as far off as the reconciliation.
+    for sigma, bound_pct in zip(SIGMAS, (25.0, 50.0)):
+        part = done[np.isclose(done["sigma_mm"], sigma)]
+        assert (part["reconciled_force_error_total_pct"].abs() < bound_pct).all()
+        assert (part["force_error_total_pct"].abs() > 2 * part["reconciled_force_error_total_pct"].abs()).all()
+    rest = trials[~trials["reconciled_converged"]]
+    assert rest[[f"reconciled_force_{g}_N" for g in groups] + ["reconciled_chi2"]].isna().all().all()
+
+
+def test_report_and_summary_set_reconciled_and_slack_lp_errors_side_by_side(reconciled_study):
+    out, _ = reconciled_study
+    summary = pd.read_csv(out / "summary.csv")
+    report = (out / "report.md").read_text()
+    numbers = json.loads((out / "summary.json").read_text())
+    for column in ("reconciled_force_error_total_pct_q50", "reconciled_force_error_multifidus_pct_q05",
+                   "reconciled_force_error_semispinalis_N_q95", "reconciled_converged_fraction",
+                   "reconciled_p_below_05_fraction", "reconciled_within_10pct_fraction",
+                   "reconciled_within_20pct_high", "force_error_total_pct_q50"):
+        assert column in summary.columns, column
+    assert summary["reconciled_converged_fraction"].between(0, 1).all()
+    assert set(numbers["reconciled_accuracy_thresholds"]) == {"within_10pct", "within_20pct"}
+    assert "## Reconciled against the slack LP" in report and numbers["reconciled_headline"] in report
+    assert "multifidus: slack LP / reconciled" in report and "| 0.03 |" in report and "| 0.1 |" in report
+    assert (out / "figures" / "reconciled_group_force_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_same_trials_with_1_and_2_workers(reconciled_study, tmp_path):
+    out, _ = reconciled_study
+    plan = json.loads((out / "study.json").read_text())
+    plan = StudyPlan(**(plan | {"sigmas_mm": tuple(plan["sigmas_mm"])}))
+    config = load_config(CONFIG)
+    spec = build_spec(config, TRUTH.resolve(), None, "landmarks", 1e-3, Reconcile(True).options(config))
+    execute(tmp_path / "pool", plan, trial_chunk, spec, workers=2, progress=False)
+    serial = collect(out).to_parquet(index=False)
+    assert collect(tmp_path / "pool").to_parquet(index=False) == serial
+
+
+def test_a_finished_study_resumes_only_with_the_same_flag(reconciled_study, capsys):
+    out, argv = reconciled_study
+    before = (out / "trials.parquet").read_bytes()
+    assert main(argv) == 0                                           # resumes: nothing left to run
+    assert json.loads((out / "timings.json").read_text())[-1]["trials_run"] == 0
+    capsys.readouterr()
+    without = [a for a in argv if a != "--reconcile"]
+    assert cli(without) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "different study" in err and "reconcile" in err
+    assert (out / "trials.parquet").read_bytes() == before
+
+
+def test_a_reconciliation_that_does_not_converge_is_a_row_with_nan_forces(tmp_path):
+    out = tmp_path / "out"
+    argv = BASE + ["--sigma-mm", "0.05", "--trials", "2", "--reconcile", "--max-iterations", "1", "--out", str(out)]
+    assert main(argv) == 0
+    trials = pd.read_parquet(out / "trials.parquet")
+    assert not trials["reconciled_converged"].any()
+    assert set(trials["reconciled_status"]) <= {"max_iterations", "stalled"}
+    assert (trials["reconciled_steps"] <= 1).all()
+    reconciled = [c for c in trials.columns if c.startswith("reconciled_force") or c.startswith("reconciled_se_")]
+    assert trials[reconciled + ["reconciled_chi2", "reconciled_dof", "reconciled_p_value"]].isna().all().all()
+    assert trials["force_total_N"].notna().all()                    # the slack LP's columns are unaffected
+    summary = pd.read_csv(out / "summary.csv")
+    assert summary["reconciled_converged_fraction"].tolist() == [0.0]
+    assert summary["reconciled_within_10pct_fraction"].tolist() == [0.0]   # no forces: not within
+    assert "| 0.05 | 0.00 [0.00, 0.66]" in (out / "report.md").read_text()
+
+
+def test_direct_options_reach_every_trial():
+    config = load_config(CONFIG)
+    spec = build_spec(config, TRUTH, None, "landmarks", 1e-3, ReconcileOptions(max_iterations=1))
+    rows = trial_chunk(spec, 0.05, range(1), trial_seed_sequences(0, 0, 0, 1))
+    assert rows[0]["reconciled_converged"] is False and rows[0]["reconciled_steps"] <= 1
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--reconcile", "--gross-error-sd", "0"], "--gross-error-sd"),
+    (["--reconcile", "--gross-error-sd", "nan"], "--gross-error-sd"),
+    (["--reconcile", "--gross-error-sd", "1e9"], "--gross-error-sd"),
+    (["--reconcile", "--gross-error-sd", "x"], "--gross-error-sd"),
+    (["--reconcile", "--max-iterations", "0"], "--max-iterations"),
+    (["--reconcile", "--max-iterations", "1.5"], "--max-iterations"),
+    (["--reconcile", "--max-iterations", "1000000000"], "--max-iterations"),
+    (["--max-iterations", "3"], "--max-iterations"),                  # without --reconcile
+    (["--gross-error-sd", "3"], "--gross-error-sd"),
+])
+def test_bad_reconcile_options_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, extra, expected):
+    out = tmp_path / "out"
+    status = cli(BASE + ["--sigma-mm", "0.1", "--trials", "2"] + extra + ["--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and expected in err, err
+    assert not out.exists()
