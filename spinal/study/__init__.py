@@ -11,6 +11,8 @@ Modules, by concern:
 - :mod:`spinal.study.spec`: what a study is (:class:`StudySpec`, built from a run configuration);
 - :mod:`spinal.study.trials`: one chunk of trials (noise, pose fits, the complete model, metrics)
   and the linearised prediction; the solver pieces are in :mod:`solve.sensitivity`;
+- :mod:`spinal.study.reconciled`: the reconciled columns of ``--reconcile`` (every trial also
+  reconciled, :func:`~spinal.study.trials.reconciled_metrics`);
 - :mod:`spinal.study.summary`, :mod:`spinal.study.report`, :mod:`spinal.study.figures`: the
   aggregation per sigma, report.md and the figures;
 - :mod:`spinal.study.record`: recording.rrd;

@@ -1,5 +1,7 @@
 """Study execution: reproducible per-trial seeds across executors, resume, refusal, intervals."""
 
+import json
+
 import cloudpickle
 import numpy as np
 import pandas as pd
@@ -57,6 +59,17 @@ def test_folder_with_a_different_study_is_refused(tmp_path):
     run(tmp_path / "s")
     with pytest.raises(InputError, match="different study"):
         execute(tmp_path / "s", plan(seed=8), toy_trials.toy_chunk, SPEC, progress=False)
+
+
+def test_a_manifest_from_before_the_reconcile_key_resumes_as_without_it(tmp_path):
+    folder = tmp_path / "s"
+    full = run(folder)
+    manifest = folder / "study.json"
+    earlier = json.loads(manifest.read_text())
+    manifest.write_text(json.dumps({k: v for k, v in earlier.items() if k != "reconcile"}))
+    pd.testing.assert_frame_equal(run(folder), full)                  # the same study: resumes
+    with pytest.raises(InputError, match="different study.*reconcile"):
+        execute(folder, plan(reconcile=True), toy_trials.toy_chunk, SPEC, progress=False)
 
 
 def test_unreachable_scheduler_is_refused_naming_the_timeout(tmp_path):
