@@ -114,11 +114,14 @@ def reconciled_headline(summary: pd.DataFrame, info: dict) -> str:
     row = _pick(summary, 0.1)
     row = summary.iloc[0] if row is None else row
     median, low, high = (_signed(row[f"reconciled_force_error_total_pct_q{q}"], ".2g") for q in ("50", "05", "95"))
-    return (f"Reconciled: at SD {row.sigma_mm:g} mm the reconciled total muscle force is off by {median} % "
-            f"(90 % of converged trials {low} to {high} %) against {_signed(row.force_error_total_pct_q50)} % "
-            "for the slack LP; "
-            f"converged in {row.reconciled_converged_fraction:.2f} of the trials; the reconciled group forces are "
-            f"{_accuracy_text(info['reconciled_accuracy_thresholds'])}.")
+    slack = _signed(row.force_error_total_pct_q50)
+    if np.isfinite(row.reconciled_force_error_total_pct_q50):
+        error = (f"the reconciled total muscle force is off by {median} % (90 % of converged trials {low} to "
+                 f"{high} %) against {slack} % for the slack LP")
+    else:
+        error = f"no reconciliation converged (the slack LP's total is off by {slack} %)"
+    return (f"Reconciled: at SD {row.sigma_mm:g} mm {error}; converged in {row.reconciled_converged_fraction:.2f} "
+            f"of the trials; the reconciled group forces are {_accuracy_text(info['reconciled_accuracy_thresholds'])}.")
 
 
 def reconciled_lines(summary: pd.DataFrame, info: dict) -> list[str]:
@@ -131,7 +134,7 @@ def reconciled_lines(summary: pd.DataFrame, info: dict) -> list[str]:
              "(median, [5 %, 95 %]; the reconciled ones over the converged trials), the fraction of trials whose "
              "reconciliation converged, and of those the fraction the global chi-square test rejects at 5 % "
              "(nominally 5 %; the inequality constraints make the nominal distribution a mixture). A trial whose "
-             "reconciliation did not converge has no reconciled forces and counts as not within 10 % / 20 %.",
+             "reconciliation did not converge has no reconciled forces and counts as not within 10 % / 20 %.", "",
              f"Slack LP: the group forces are {_accuracy_text(info['accuracy_thresholds'])}.", "",
              "| sigma mm | converged [95 %] | p < 0.05 of converged [95 %] | chi2/dof, steps (median) | "
              + " | ".join(f"{g}: slack LP / reconciled" for g in groups)

@@ -156,7 +156,8 @@ def test_a_reconciliation_that_does_not_converge_is_a_row_with_nan_forces(tmp_pa
     summary = pd.read_csv(out / "summary.csv")
     assert summary["reconciled_converged_fraction"].tolist() == [0.0]
     assert summary["reconciled_within_10pct_fraction"].tolist() == [0.0]   # no forces: not within
-    assert "| 0.05 | 0.00 [0.00, 0.66]" in (out / "report.md").read_text()
+    report = (out / "report.md").read_text()
+    assert "| 0.05 | 0.00 [0.00, 0.66]" in report and "at SD 0.05 mm no reconciliation converged" in report
 
 
 def test_direct_options_reach_every_trial():
