@@ -54,7 +54,9 @@ def record_trials(rec, frame: pd.DataFrame, plan) -> None:
     import rerun as rr
     index = [rr.TimeColumn(TRIAL_TIMELINE, sequence=global_index(frame, plan.sigmas_mm, plan.trials))]
     for column in ("feasible", "largest_slack_force_N", "largest_slack_moment_Nmm", "applied_force_rms_error_N",
-                   "landmark_rms_error_mm"):
+                   "landmark_rms_error_mm", "reconciled_force_error_total_pct", "reconciled_chi2"):
+        if column not in frame.columns:            # the reconciled ones: --reconcile only
+            continue
         rec.stream.send_columns(f"study/trials/{column}", indexes=index,
                                 columns=rr.Scalars.columns(scalars=frame[column].to_numpy(float)))
 
@@ -87,7 +89,10 @@ def muscle_force_error(summary: pd.DataFrame, frame: pd.DataFrame) -> tuple[np.n
 AGAINST_SIGMA = (("feasible_fraction", "feasible fraction", False),
                  ("largest_slack_force_N_q50", "log10 of the median largest force slack (N)", True),
                  ("within_10pct_fraction", "fraction of trials with every muscle group within 10 % of the truth",
-                  False))
+                  False),
+                 ("reconciled_within_10pct_fraction", "reconciled: fraction of trials with every muscle group within "
+                  "10 % of the truth", False),
+                 ("reconciled_converged_fraction", "fraction of trials whose reconciliation converged", False))
 
 
 def record_against_sigma_entities(summary: pd.DataFrame, frame: pd.DataFrame) -> list[tuple[str, str]]:

@@ -13,7 +13,7 @@ import pytest
 
 from spinal.cli import main
 from spinal.study_exec import SCHEDULER_TIMEOUT_S
-from tests.study.study_helpers import CONFIG, FLEXION, still_posture
+from tests.study.study_helpers import CONFIG, FLEXION, bar_values, still_posture
 
 BASE = ["study", str(CONFIG), "--truth", str(FLEXION), "--final-step", "1", "--no-progress"]
 
@@ -79,20 +79,6 @@ def test_recording_holds_every_trial_and_sampled_spines(closing_study):
     np.testing.assert_allclose(values["/study/vs_sigma/muscle_force_error"], 100 * summary["group_error_max_rel_q50"])
     assert sum(values["/study/slack_distribution/0"]) == 4                    # the 4 trials of the first sigma
     assert "/world/vertebrae/T7/bone" in values["entities"] and "/world/discs" in values["entities"]
-
-
-def bar_values(path) -> dict:
-    """BarChart values of a recording's static bar charts by entity, and every entity under 'entities'."""
-    from rerun.chunk import RrdReader
-    out = {"entities": set()}
-    for chunk in RrdReader(str(path)).store().stream().to_chunks():
-        out["entities"].add(chunk.entity_path)
-        batch = chunk.to_record_batch()
-        names = [n for n in batch.schema.names if n.endswith("BarChart:values")]
-        if names:
-            cell = batch.column(batch.schema.names.index(names[0])).to_pylist()[-1]
-            out[chunk.entity_path] = np.asarray(cell[0]["buffer"] if isinstance(cell[0], dict) else cell, float).ravel()
-    return out
 
 
 @pytest.mark.parametrize("extra, expected", [

@@ -14,7 +14,7 @@ from spinal.config import ReconcileConfig, load_config
 from spinal.study import build_spec, trial_chunk
 from spinal.study.session import Reconcile
 from spinal.study_exec import StudyPlan, collect, execute, trial_seed_sequences
-from tests.study.study_helpers import CONFIG, SAMPLE
+from tests.study.study_helpers import CONFIG, SAMPLE, bar_values
 
 TRUTH = SAMPLE / "postures" / "consistent_small.csv"      # self-consistent: closes with zero slack exactly
 BASE = ["study", str(CONFIG), "--truth", str(TRUTH), "--no-progress"]
@@ -116,6 +116,10 @@ def test_report_and_summary_set_reconciled_and_slack_lp_errors_side_by_side(reco
     assert "## Reconciled against the slack LP" in report and numbers["reconciled_headline"] in report
     assert "multifidus: slack LP / reconciled" in report and "| 0.03 |" in report and "| 0.1 |" in report
     assert (out / "figures" / "reconciled_group_force_error.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    values = bar_values(out / "recording.rrd")
+    np.testing.assert_allclose(values["/study/vs_sigma/reconciled_converged_fraction"],
+                               summary["reconciled_converged_fraction"])
+    assert "/study/trials/reconciled_force_error_total_pct" in values["entities"]
 
 
 def test_same_trials_with_1_and_2_workers(reconciled_study, tmp_path):
