@@ -350,9 +350,10 @@ def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covari
     landmarks, of which the final posture's are reconciled. The reconciliation is
     :func:`spinal.reconciliation.reconcile_posture` (``solve.reconcile.reconcile``) on the worker's
     own model, whose solver is restarted cold first, with one BLAS thread: the outcome of a
-    reconciliation near its convergence test changes with the rounding of a multi-threaded BLAS
+    reconciliation near its convergence test can change with the rounding of a multi-threaded BLAS
     (converged or stalled on the same trial), so one thread makes it a function of the trial only,
-    whatever the machine and the number of workers (and 2 workers on 2 cores do not oversubscribe them).
+    whatever the process (``spinal`` asks for one thread per process, but a Dask worker or a test
+    runner may have loaded numpy first) and the number of workers.
     """
     from threadpoolctl import threadpool_limits
     ctx.reconcile_model.lp.solver.reset()

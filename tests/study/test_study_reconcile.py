@@ -80,7 +80,7 @@ def test_reconciled_columns_exist_with_sane_values(reconciled_study):
     assert names <= set(trials.columns)
     assert trials["reconciled_converged"].dtype == bool and (trials["reconciled_steps"] >= 1).all()
     done = trials[trials["reconciled_converged"]]
-    assert len(done) >= 1, trials["reconciled_status"].tolist()   # at these sigmas about 2 in 3 converge
+    assert len(done) >= 1, trials["reconciled_status"].tolist()   # all 6 converge here
     assert (done["reconciled_status"] == "converged").all()
     assert (done["reconciled_chi2"] > 0).all() and (done["reconciled_dof"] > 0).all()
     assert done["reconciled_p_value"].between(0, 1).all() and (done["reconciled_suspects"] >= 0).all()
@@ -90,9 +90,9 @@ def test_reconciled_columns_exist_with_sane_values(reconciled_study):
         assert np.allclose(done[f"reconciled_force_{g}_N"] - truth, done[f"reconciled_force_error_{g}_N"],
                            rtol=0, atol=1e-9)
     # the main outcome: the slack LP lets the muscles absorb the geometric error (its total +46..+91 % of
-    # the 533 N at 0.03 mm, +170..+408 % at 0.1 mm in these trials); the reconciled total stays within
-    # +5..+12 % and +8..+15 % (converged trials; other seeds: +2.5..+6.5 %, +12..+23 %). Bounds at about
-    # twice the largest measured, and the slack LP at least twice as far off as the reconciliation.
+    # the 533 N at 0.03 mm, +169..+408 % at 0.1 mm in these trials); the reconciled total stays within
+    # +5..+12 % and +9..+15 % (10 trials of seed 0 at 0.1 mm: 5-95 % +7..+23 %). Bounds at about twice
+    # the largest measured, and the slack LP at least twice as far off as the reconciliation (3.9x here).
     for sigma, bound_pct in zip(SIGMAS, (25.0, 50.0)):
         part = done[np.isclose(done["sigma_mm"], sigma)]
         assert (part["reconciled_force_error_total_pct"].abs() < bound_pct).all()
