@@ -241,6 +241,11 @@ class _Fit:
         arms = self.points(positions, rotations) - steps_p[-1][self.driver]
         return landmark_map(arms, self.slots, len(self.problem.free))
 
+    def linear(self, positions, rotations):
+        """(3N,) residual r, (3N, E) mapping G and dense G' W G at these poses."""
+        r0, mapping = self.residual(positions, rotations), self.mapping(positions, rotations)
+        return r0, mapping, np.asarray((mapping.T @ (self.weight @ mapping)).todense())
+
     def merit(self, positions, rotations, forces, missing, pinned_forces=()) -> float:
         """chi2 + mu (|missing|_1 on the 15 mm arm + |pinned bars' forces|_1) + effort."""
         scaled = np.tile(ROW_SCALE, len(missing) // 6) * missing
@@ -295,6 +300,11 @@ class _Point(NamedTuple):
     eq: object
     pinned: tuple | None
 
+    def violation_l1(self) -> float:
+        """|missing|_1 (moment rows on the 15 mm arm) + |pinned bar forces|_1, N: the merit's penalty term."""
+        extra = np.abs(self.pinned[0]).sum() if self.pinned is not None else 0.0
+        return float(np.abs(np.tile(ROW_SCALE, len(self.missing) // 6) * self.missing).sum() + extra)
+
     def violation(self) -> float:
         """Largest |missing| or |pinned bar force|, N or N mm."""
         extra = np.abs(self.pinned[0]).max(initial=0.0) if self.pinned is not None else 0.0
@@ -307,6 +317,25 @@ def _linearise(fit: _Fit, positions, rotations, forces, bars, pins: PinnedBars |
                                                            bars)
     pinned = pinned_rows(problem, pins, positions, rotations, bars) if pins is not None else None
     return _Point(missing, jac, eq, pinned)
+
+
+def _blocking(coupling, forces, df, held: dict) -> tuple[float, np.ndarray, dict]:
+    """Fraction of the step (<= 1) before a strand reaches zero or a band row its bound; the strands
+    that leave and the band rows reached ({row: bound})."""
+    alpha, leaving = _feasible_length(forces, df)
+    band_alpha, reaching = _band_length(coupling, forces, df, held)
+    if band_alpha < alpha:
+        return band_alpha, np.array([], dtype=int), reaching
+    return alpha, leaving, {}
+
+
+def _trial(fit: _Fit, positions, rotations, step, forces, bars, pins: PinnedBars | None):
+    """The trial poses of ``step`` and the merit there (bars held, pinned bars' forces in the penalty)."""
+    problem = fit.problem
+    trial = apply_step(positions, rotations, problem.free, step)
+    eq = problem.equations(*trial, bars)
+    merit = fit.merit(*trial, forces, problem.missing_of(eq, forces), pins.forces(eq) if pins else ())
+    return trial, merit
 
 
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
@@ -327,8 +356,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         residual = point.violation() / scale
         strands = problem.fold(point.eq.strands, problem.rider_arms(point.eq.positions[-1])).reshape(-1, len(forces))
         if gram is None:
-            r0, mapping = fit.residual(positions, rotations), fit.mapping(positions, rotations)
-            gram = np.asarray((mapping.T @ (fit.weight @ mapping)).todense())
+            r0, mapping, gram = fit.linear(positions, rotations)
         step, df, reduced = kkt_step(point.missing, point.jacobian, strands, forces, active, r0, mapping, fit.weight,
                                      damping, fit.coupling, options, fit.strand_weight, held, gram, point.pinned)
         full = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
@@ -337,12 +365,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         repeats = repeats + 1 if stationary else 0
         if stationary and (not len(entering) or repeats > STATIONARY_REPEATS):
             return positions, rotations, forces, "converged", ""   # (degenerate: strands enter and leave again)
-        alpha, leaving = _feasible_length(forces, df)
-        band_alpha, reaching = _band_length(fit.coupling, forces, df, held)
-        if band_alpha < alpha:
-            alpha, leaving = band_alpha, np.array([], dtype=int)
-        else:
-            reaching = {}
+        alpha, leaving, reaching = _blocking(fit.coupling, forces, df, held)
         if alpha < BLOCKED_STEP:                      # a bound blocks the step: hold it, release the strands
             active = np.setdiff1d(active, leaving)
             held |= reaching
@@ -352,13 +375,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         new_forces = np.maximum(forces + df, 0.0)
         new_forces[leaving] = 0.0
         chi_drop = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
-        violation = np.abs(np.tile(ROW_SCALE, len(point.missing) // 6) * point.missing).sum() \
-            + (np.abs(point.pinned[0]).sum() if pins else 0.0)
-        predicted = chi_drop + options.residual_penalty * alpha * violation
-        trial = apply_step(positions, rotations, problem.free, step)
-        trial_eq = problem.equations(*trial, bars)
-        trial_merit = fit.merit(*trial, new_forces, problem.missing_of(trial_eq, new_forces),
-                                pins.forces(trial_eq) if pins else ())
+        predicted = chi_drop + options.residual_penalty * alpha * point.violation_l1()
+        trial, trial_merit = _trial(fit, positions, rotations, step, new_forces, bars, pins)
         ratio = (merit - trial_merit) / predicted if predicted > 0 else (1.0 if trial_merit <= merit else -1.0)
         accepted = ratio > 0.1 or trial_merit <= merit
         history.append(Step(fit.chi2(positions, rotations), float(residual), float(damping),
