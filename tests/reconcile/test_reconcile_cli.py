@@ -49,14 +49,34 @@ def test_unknown_final_posture_is_one_line_error(exact, capsys, tmp_path):
     assert not (tmp_path / "out").exists()
 
 
+def small_config_text() -> str:
+    """The sample's run_small.toml with its paths made absolute (so that it works from tmp_path)."""
+    text = (SAMPLE / "consistent" / "run_small.toml").read_text().replace('path = ".."', f'path = "{SAMPLE}"')
+    text = text.replace('"../stereo/setup.toml"', f'"{SAMPLE / "stereo" / "setup.toml"}"')
+    text = text.replace('"readings.csv"', f'"{SAMPLE / "consistent" / "readings.csv"}"')
+    return text.replace('"fiducials.csv"', f'"{SAMPLE / "consistent" / "fiducials.csv"}"')
+
+
+def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
+    """`spinal run` with [reconcile] enabled on the film readings of the small truth: it converges, the
+    equilibrium holds without slack, and summary.json carries the test and the group forces."""
+    (tmp_path / "run.toml").write_text(small_config_text() + "\n[reconcile]\nenabled = true\n")
+    assert main(["run", str(tmp_path / "run.toml"), "-o", str(tmp_path / "out")]) == 0
+    out = tmp_path / "out"
+    assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
+    block = json.loads((out / "summary.json").read_text())["reconcile"]
+    assert block["status"] == "converged"
+    assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
+    residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
+    assert residuals["slack"].abs().max() < 1e-6
+    assert "reconcile" in capsys.readouterr().out
+
+
 def test_config_section_is_validated(tmp_path):
     from spinal.config import load_config
     from spinal.errors import InputError
 
-    text = (SAMPLE / "consistent" / "run_small.toml").read_text().replace('path = ".."', f'path = "{SAMPLE}"')
-    text = text.replace('"../stereo/setup.toml"', f'"{SAMPLE / "stereo" / "setup.toml"}"')
-    text = text.replace('"readings.csv"', f'"{SAMPLE / "consistent" / "readings.csv"}"')
-    text = text.replace('"fiducials.csv"', f'"{SAMPLE / "consistent" / "fiducials.csv"}"')
+    text = small_config_text()
     (tmp_path / "ok.toml").write_text(text + "\n[reconcile]\nenabled = true\ngross_error_sd = 3.5\n")
     config = load_config(tmp_path / "ok.toml")
     assert config.reconcile.enabled and config.reconcile.gross_error_sd == 3.5
