@@ -22,7 +22,7 @@ from scipy.stats import kstest
 from geometry.rotations import quaternion_to_matrix
 from solve.chain import CompleteModel
 from solve.consistent import ConsistencyProblem
-from solve.reconcile import reconcile
+from solve.reconcile import ReconcileOptions, reconcile
 from spinal.lp_io import read_poses, step_poses
 from spinal.subject import load_subject
 
@@ -47,7 +47,7 @@ def _setup():
 
 
 def trial(args):
-    seed, sigma, misread = args
+    seed, sigma, misread, max_iterations = args
     if not _STATE:
         _setup()
     s = _STATE
@@ -55,7 +55,8 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
-    out = reconcile(s["model"], s["upright"], s["final"], measured, cov)
+    options = ReconcileOptions(max_iterations=max_iterations)
+    out = reconcile(s["model"], s["upright"], s["final"], measured, cov, options)
     st = out.statistics
     if st is None:
         return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
@@ -130,11 +131,12 @@ def main():
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--misread", type=float, default=0.0)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--max-iterations", dest="max_iterations", type=int, default=ReconcileOptions().max_iterations)
     args = parser.parse_args()
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        rows = list(pool.map(trial, [(int(s), args.sigma, args.misread) for s in seeds]))
+        rows = list(pool.map(trial, [(int(s), args.sigma, args.misread, args.max_iterations) for s in seeds]))
     report(rows, args, time.perf_counter() - start)
 
 
