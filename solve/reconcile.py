@@ -75,7 +75,7 @@ class ReconcileOptions:
     tol: float = 1e-8
     decrease_tol: float = 1e-9
     step_tol_mm: float = 1e-7
-    max_iterations: int = 300
+    max_iterations: int = 1000
     bar_rounds: int = 20
     damping: float = 1.0
     residual_penalty: float = 100.0

@@ -72,7 +72,7 @@ def register(subparsers) -> None:
                         "default [reconcile] gross_error_sd (4)")
     p.add_argument("--max-iterations", dest="max_iterations", type=int, default=None, metavar="N",
                    help="with --reconcile: Gauss-Newton steps of a reconciliation at most (count); "
-                        "default [reconcile] max_iterations (300)")
+                        "default [reconcile] max_iterations (1000)")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar (trials per second); default: shown")
     add_out(p, "DIR", "study folder; required", type=Path)
