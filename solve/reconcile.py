@@ -13,18 +13,19 @@ step 0 is the upright posture as fitted.  The thesis never reached a deformed po
 accepted without infeasible rows (ch. 10.3); this treats the geometry as the uncertain quantity it
 is and adjusts it as little as its covariance allows.
 
-Method: the sequential programme of :mod:`solve.consistent` with a trust region, each step a
-convex QP in HiGHS: ``min (r - G dx)' W (r - G dx) + mu |z|_1`` subject to
-``missing_k + J_k dx - A_k (F - F_k) = z`` (moment rows on the 15 mm arm), the couplings, F >= 0
-and a Levenberg-Marquardt damping ``lambda |dx|^2`` as the trust region (a box on dx made
-HiGHS's QP solver stall at small radii).  J_k is the semi-analytic derivative of :mod:`solve.wrench_derivative`
-(about 0.05 s instead of 102 chain evaluations).  Steps are accepted on the ratio of actual to
-predicted decrease of ``chi2 + mu |missing|_1``, the trial evaluated with the structure's bars
-held as at the iterate (the tension-only rule is a kink: bars of a small movement sit near zero
-strain, and 0.04 mm switches ten of them); the rule is applied again at each accepted iterate.  At the
-reconciled posture the strand forces are the chain's own deformed LP (its criterion picks F among the
-balancing ones; the geometry cannot: see docs/reconcile.md); an optional effort term
-``effort_weight * sum(w F)`` (off by default) makes the QP itself prefer cheap forces.
+Method (docs/reconcile.md): damped equality-constrained Gauss-Newton steps, each the closed-form
+solution of a KKT system ``min |r - G dx|^2_W + lambda |dx|^2 + prox |dF|^2`` subject to
+``J dx - A_active dF = -missing`` (moment rows on the 15 mm arm) and the coupling rows held at
+their bounds; F >= 0 and the bands by a fraction-to-boundary step, strands leaving at zero and
+entering on the sign of their reduced cost; lambda a Levenberg-Marquardt trust region adapted on
+the ratio of actual to predicted decrease of ``chi2 + mu (|missing|_1 + |pinned bar forces|_1)``.
+J is the semi-analytic derivative of :mod:`solve.wrench_derivative` (a few ms instead of 102 chain
+evaluations).  The structure's bars are held on or off while the iteration converges, the
+tension-only rule is applied at the result and the rounds repeat until it holds; a bar whose state
+alternates between rounds sits at its kink and is pinned at zero force (:mod:`solve.reconcile_bars`).
+At the reconciled posture the strand forces are the chain's own deformed LP without slack (its
+criterion picks F among the balancing ones; the geometry cannot); an optional effort term
+``effort_weight * sum(w F)`` (off by default) makes each step prefer cheap forces.
 """
 
 from __future__ import annotations
@@ -58,7 +59,6 @@ class ReconcileOptions:
         own LP to about 1e-9 of it)
     decrease_tol : converged when the equations hold to ``tol`` and the next QP predicts a decrease
         of the merit below this times (1 + merit) (first-order optimality)
-    step_tol_mm : or when an accepted step is below this (mm; rotations on 20 mm)
     max_iterations : Gauss-Newton steps at most (all rounds)
     bar_rounds : rounds of "converge with the bars held, apply the tension-only rule" at most
     damping : initial Levenberg-Marquardt weight of |dx|^2 (chi-square per mm^2; the trust region)
@@ -74,7 +74,6 @@ class ReconcileOptions:
     n_steps: int = 1
     tol: float = 1e-8
     decrease_tol: float = 1e-9
-    step_tol_mm: float = 1e-7
     max_iterations: int = 1000
     bar_rounds: int = 20
     damping: float = 1.0
@@ -91,7 +90,7 @@ class ReconcileOptions:
             raise ValueError(f"n_steps: expected a whole number >= 1, found {self.n_steps!r}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ValueError(f"max_iterations: expected a whole number >= 1, found {self.max_iterations!r}")
-        for name in ("tol", "decrease_tol", "step_tol_mm", "damping", "residual_penalty", "gross_error_sd"):
+        for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
         if not self.effort_weight >= 0:
@@ -115,7 +114,7 @@ class Step:
 class Reconciliation:
     """Outcome of :func:`reconcile`.
 
-    status : 'converged', 'max_iterations', 'stalled' (no damped step decreases the merit) or 'qp_failed';
+    status : 'converged', 'max_iterations' or 'stalled' (no damped step decreases the merit);
         ``message`` says why when not converged
     positions : (S, B, 3) mm; rotations : (S, B, 3, 3): the reconciled path, steps 0..n
     strand_force_N : (n_strands,) the chain's deformed-LP forces at the reconciled posture
@@ -208,6 +207,11 @@ def model_decrease(step, df, residual, mapping, weight, damping, options, strand
     return float(residual @ (weight @ residual) - after @ (weight @ after) - options.effort_weight * strand_weight @ df)
 
 
+def violation_l1(missing: np.ndarray, pinned_forces=()) -> float:
+    """|missing|_1 with moment rows on the 15 mm arm, plus |pinned bars' forces|_1 (N): the merit's penalty."""
+    return float(np.abs(np.tile(ROW_SCALE, len(missing) // 6) * missing).sum() + np.abs(pinned_forces).sum())
+
+
 class _Fit:
     """Measurements, model landmarks and the merit of one reconciliation."""
 
@@ -248,9 +252,7 @@ class _Fit:
 
     def merit(self, positions, rotations, forces, missing, pinned_forces=()) -> float:
         """chi2 + mu (|missing|_1 on the 15 mm arm + |pinned bars' forces|_1) + effort."""
-        scaled = np.tile(ROW_SCALE, len(missing) // 6) * missing
-        violation = np.abs(scaled).sum() + np.abs(pinned_forces).sum()
-        return (self.chi2(positions, rotations) + self.options.residual_penalty * violation
+        return (self.chi2(positions, rotations) + self.options.residual_penalty * violation_l1(missing, pinned_forces)
                 + self.options.effort_weight * self.strand_weight @ forces)
 
 
@@ -301,9 +303,8 @@ class _Point(NamedTuple):
     pinned: tuple | None
 
     def violation_l1(self) -> float:
-        """|missing|_1 (moment rows on the 15 mm arm) + |pinned bar forces|_1, N: the merit's penalty term."""
-        extra = np.abs(self.pinned[0]).sum() if self.pinned is not None else 0.0
-        return float(np.abs(np.tile(ROW_SCALE, len(self.missing) // 6) * self.missing).sum() + extra)
+        """The merit's penalty term at this point (:func:`violation_l1`)."""
+        return violation_l1(self.missing, self.pinned[0] if self.pinned is not None else ())
 
     def violation(self) -> float:
         """Largest |missing| or |pinned bar force|, N or N mm."""
@@ -312,6 +313,7 @@ class _Point(NamedTuple):
 
 
 def _linearise(fit: _Fit, positions, rotations, forces, bars, pins: PinnedBars | None) -> _Point:
+    """The missing wrench, its derivative and the pinned bars' rows at an iterate (bars held as ``bars``)."""
     problem = fit.problem
     missing, jac, eq = DERIVATIVES[fit.options.derivative](problem, positions, rotations, forces, ROTATION_ARM_MM,
                                                            bars)
@@ -370,6 +372,11 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             active = np.setdiff1d(active, leaving)
             held |= reaching
             blocked += 1
+            if len(leaving):                          # at zero now: missing = rest - A F changes by A F_leaving
+                point = point._replace(missing=point.missing + strands[:, leaving] @ forces[leaving])
+                forces = forces.copy()
+                forces[leaving] = 0.0
+                merit = fit.merit(positions, rotations, forces, point.missing, point.pinned[0] if pins else ())
             continue
         step, df = alpha * step, alpha * df
         new_forces = np.maximum(forces + df, 0.0)
@@ -389,7 +396,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             point = _linearise(fit, positions, rotations, forces, bars, pins)
             merit, gram = trial_merit, None
         elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
-            return positions, rotations, forces, "converged", ""     # the step changes the merit by round-off only
+            return (positions, rotations, forces, "converged",        # a function-value stopping rule
+                    f"stopped on round-off: the proposed step changes the merit by under {MERIT_NOISE:g} of it")
         else:
             damping = max(damping, 1e-6) * 10.0
             if damping > 1e14:
@@ -397,7 +405,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
                         "damping above 1e14 per mm^2: no step decreases the merit")
     if blocked > BLOCKED_LIMIT * len(forces):
         return positions, rotations, forces, "max_iterations", f"{blocked} steps blocked by strands reaching zero"
-    return positions, rotations, forces, "max_iterations", f"{iterations} steps"
+    return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"
 
 
 def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: list):
@@ -466,7 +474,7 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
     *final, pinned = _bar_rounds(fit, positions, rotations, first.deformed.strand_force_N, scale, history)
-    out = _finish(fit, *final, scale, tuple(history))
+    out = _finish(fit, *final, scale, tuple(history), pinned)
     return replace(out, pinned_bars=int(pinned.sum()))
 
 
@@ -477,7 +485,7 @@ def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):
                           appliances=s.appliances, known_reactions=eq.known, tables=True)
 
 
-def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, history) -> Reconciliation:
+def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, history, pinned) -> Reconciliation:
     """The chain at the reconciled posture, its forces, and the statistics of the adjustment.
 
     The strand forces reported are the chain criterion's among those that balance the reconciled
@@ -499,7 +507,11 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
     if status == "converged":
         missing, jac, eq = missing_jacobian(problem, positions, rotations, chain_forces, ROTATION_ARM_MM)
         strands = problem.fold(eq.strands, problem.rider_arms(eq.positions[-1])).reshape(-1, len(chain_forces))
+        pin_rows = None
+        if pinned.any():                              # their zero force binds the poses too
+            bars = eq.structural.bar_active | pinned
+            pin_rows = pinned_rows(problem, pin(problem, pinned), positions, rotations, bars)[1]
         statistics = reconciliation_statistics(fit, positions, rotations, chain_forces, jac, strands,
-                                               ROTATION_ARM_MM)
+                                               ROTATION_ARM_MM, pin_rows)
     return Reconciliation(status, message, steps_p, steps_r, chain_forces, residual, result, fit.landmarks,
                           fit.measured, fit.points(positions, rotations), fit.covariance, statistics, history)

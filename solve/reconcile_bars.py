@@ -35,6 +35,7 @@ class PinnedBars:
 
     @property
     def count(self) -> int:
+        """Number of pinned bars P."""
         return int(self.mask.sum())
 
     def forces(self, eq) -> np.ndarray:

@@ -66,15 +66,17 @@ def active_sets(layout, forces: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarr
     return strands, rows
 
 
-def constraint_matrix(jacobian, strands, coupling, active_strands, active_rows) -> np.ndarray:
-    """K = [[J, -A_active], [0, C_active]], equilibrium rows on the 15 mm arm."""
+def constraint_matrix(jacobian, strands, coupling, active_strands, active_rows, extra_rows=None) -> np.ndarray:
+    """K = [[J, -A_active], [0, C_active], [P, 0]], equilibrium rows on the 15 mm arm; P (k, E): further
+    equations on the poses alone (the pinned bars' zero force, :mod:`solve.reconcile_bars`)."""
     n = jacobian.shape[0]
     scale = np.tile(ROW_SCALE, n // 6)[:, None]
     top = np.hstack([scale * jacobian, -scale * strands[:, active_strands]])
     dense = np.asarray(coupling.todense() if hasattr(coupling, "todense") else coupling)
     c = dense[np.ix_(active_rows, active_strands)]
     bottom = np.hstack([np.zeros((len(active_rows), n)), c])
-    return np.vstack([top, bottom])
+    extra = np.zeros((0, n)) if extra_rows is None else np.asarray(extra_rows, float)
+    return np.vstack([top, bottom, np.hstack([extra, np.zeros((len(extra), len(active_strands)))])])
 
 
 def posterior(constraint: np.ndarray, mapping: np.ndarray, weight: np.ndarray, n_pose: int):
@@ -89,12 +91,13 @@ def posterior(constraint: np.ndarray, mapping: np.ndarray, weight: np.ndarray, n
 
 
 def reconciliation_statistics(fit, positions, rotations, forces, jacobian, strands,
-                              rotation_arm_mm: float) -> Statistics:
-    """Statistics of a converged reconciliation (``fit``: solve.reconcile's measurement model)."""
+                              rotation_arm_mm: float, extra_rows=None) -> Statistics:
+    """Statistics of a converged reconciliation (``fit``: solve.reconcile's measurement model;
+    ``extra_rows`` (k, E): equations on the poses alone that also bind, see :func:`constraint_matrix`)."""
     layout = fit.problem.model.lp.layout
     n = fit.problem.n_unknowns
     active_strands, active_rows = active_sets(layout, forces)
-    constraint = constraint_matrix(jacobian, strands, layout.coupling, active_strands, active_rows)
+    constraint = constraint_matrix(jacobian, strands, layout.coupling, active_strands, active_rows, extra_rows)
     mapping = fit.mapping(positions, rotations).toarray()
     weight = fit.weight.toarray()
     cov, rank, unidentified = posterior(constraint, mapping, weight, n)

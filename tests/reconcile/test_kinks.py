@@ -40,8 +40,8 @@ def test_a_pinned_bar_ends_at_zero_force_with_the_equilibrium_holding(model, sub
     carrying = np.argwhere(eq.structural.bar_active & (np.abs(eq.structural.bar_force) > 1.0))
     mask = np.zeros_like(eq.structural.bar_active)
     mask[tuple(carrying[0])] = True                                # a bar of the truth that carries > 1 N
-    forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N
-    scale = model.run(*problem.path(*final), tables=False).largest_load_N
+    chain = model.run(*problem.path(*final), tables=False)
+    forces, scale = chain.deformed.strand_force_N, chain.largest_load_N
     history = []
     positions, rotations, forces, status, _ = _iterate(fit, *final, forces, scale, history,
                                                        eq.structural.bar_active, 200, pin(problem, mask))

@@ -69,7 +69,8 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
     residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
     assert residuals["slack"].abs().max() < 1e-6
-    assert "reconcile" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    assert "reconcile: converged" in printed and "chi2" in printed
 
 
 def test_config_section_is_validated(tmp_path):

@@ -80,7 +80,8 @@ def test_reconciled_columns_exist_with_sane_values(reconciled_study):
     assert names <= set(trials.columns)
     assert trials["reconciled_converged"].dtype == bool and (trials["reconciled_steps"] >= 1).all()
     done = trials[trials["reconciled_converged"]]
-    assert len(done) >= 1, trials["reconciled_status"].tolist()   # all 6 converge here
+    # all 6 converge here (100 of 100 trials of benchmarks/mc_reconcile.py do at 0.1 mm)
+    assert len(done) == len(trials), trials["reconciled_status"].tolist()
     assert (done["reconciled_status"] == "converged").all()
     assert (done["reconciled_chi2"] > 0).all() and (done["reconciled_dof"] > 0).all()
     assert done["reconciled_p_value"].between(0, 1).all() and (done["reconciled_suspects"] >= 0).all()
