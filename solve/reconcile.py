@@ -306,6 +306,10 @@ class _Point(NamedTuple):
         """The merit's penalty term at this point (:func:`violation_l1`)."""
         return violation_l1(self.missing, self.pinned[0] if self.pinned is not None else ())
 
+    def merit(self, fit: _Fit, positions, rotations, forces) -> float:
+        """The merit (:meth:`_Fit.merit`) at these poses and forces with this point's equations."""
+        return fit.merit(positions, rotations, forces, self.missing, self.pinned[0] if self.pinned is not None else ())
+
     def violation(self) -> float:
         """Largest |missing| or |pinned bar force|, N or N mm."""
         extra = np.abs(self.pinned[0]).max(initial=0.0) if self.pinned is not None else 0.0
@@ -350,7 +354,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     active = np.flatnonzero(forces > 0)
     held = held_bands(fit.coupling, forces)
     point = _linearise(fit, positions, rotations, forces, bars, pins)
-    merit = fit.merit(positions, rotations, forces, point.missing, point.pinned[0] if pins else ())
+    merit = point.merit(fit, positions, rotations, forces)
     gram = None                                   # G' W G, r and G of the current iterate (reset on accept)
     repeats = 0                                   # stationary steps in a row that strands entering kept going
     start, blocked = len(history), 0
@@ -376,7 +380,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
                 point = point._replace(missing=point.missing + strands[:, leaving] @ forces[leaving])
                 forces = forces.copy()
                 forces[leaving] = 0.0
-                merit = fit.merit(positions, rotations, forces, point.missing, point.pinned[0] if pins else ())
+                merit = point.merit(fit, positions, rotations, forces)
             continue
         step, df = alpha * step, alpha * df
         new_forces = np.maximum(forces + df, 0.0)

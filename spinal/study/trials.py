@@ -349,14 +349,13 @@ def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covari
     last step the start); measured : (S, L, 3) mm and covariance : (S, L, 3, 3) mm^2: its noisy
     landmarks, of which the final posture's are reconciled. The reconciliation is
     :func:`spinal.reconciliation.reconcile_posture` (``solve.reconcile.reconcile``) on the worker's
-    own model, whose solver is restarted cold first, with one BLAS thread: the outcome of a
+    own model (``reconcile`` restarts its solver cold), with one BLAS thread: the outcome of a
     reconciliation near its convergence test can change with the rounding of a multi-threaded BLAS
     (converged or stalled on the same trial), so one thread makes it a function of the trial only,
     whatever the process (``spinal`` asks for one thread per process, but a Dask worker or a test
     runner may have loaded numpy first) and the number of workers.
     """
     from threadpoolctl import threadpool_limits
-    ctx.reconcile_model.lp.solver.reset()
     with threadpool_limits(limits=1, user_api="blas"):
         rec = reconcile_posture(ctx.reconcile_model, positions, rotations, measured[-1], covariance[-1],
                                 ctx.spec.reconcile)
