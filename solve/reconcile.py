@@ -13,12 +13,13 @@ step 0 is the upright posture as fitted.  The thesis never reached a deformed po
 accepted without infeasible rows (ch. 10.3); this treats the geometry as the uncertain quantity it
 is and adjusts it as little as its covariance allows.
 
-Method (docs/reconcile.md): damped equality-constrained Gauss-Newton steps, each the closed-form
-solution of a KKT system ``min |r - G dx|^2_W + lambda |dx|^2 + prox |dF|^2`` subject to
-``J dx - A_active dF = -missing`` (moment rows on the 15 mm arm) and the coupling rows held at
-their bounds; F >= 0 and the bands by a fraction-to-boundary step, strands leaving at zero and
-entering on the sign of their reduced cost; lambda a Levenberg-Marquardt trust region adapted on
-the ratio of actual to predicted decrease of ``chi2 + mu (|missing|_1 + |pinned bar forces|_1)``.
+Method (docs/reconcile.md): damped sequential quadratic programming.  Each step solves the
+linearised problem ``min |r - G dx|^2_W + lambda |dx|^2 + prox |dF|^2`` subject to
+``J dx - A dF = -missing``, F + dF >= 0 and the coupling rows, exactly and with all its bounds
+(:mod:`solve.reconcile_qp`: dx eliminated through J, a 150-unknown QP for HiGHS), so every strand
+that should enter or leave does so in the same step; a second-order correction repairs the steps the
+equations' curvature spoils; lambda is a Levenberg-Marquardt trust region adapted on the ratio of
+actual to predicted decrease of ``chi2 + mu (|missing|_1 + |pinned bar forces|_1)``.
 J is the semi-analytic derivative of :mod:`solve.wrench_derivative` (a few ms instead of 102 chain
 evaluations).  The structure's bars are held on or off while the iteration converges, the
 tension-only rule is applied at the result and the rounds repeat until it holds; a bar whose state
@@ -35,18 +36,17 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
-from scipy import linalg
 
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
+from solve.lp.highs import HighsSolver
 from solve.reconcile_bars import PinnedBars, alternating_bars, pin, pinned_rows
-from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_statistics
+from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program
+from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
-STATIONARY_REPEATS = 3     # first-order stationary steps in a row, strands re-entering, before stopping
-BLOCKED_LIMIT = 4         # blocked re-solves per strand at most in one round (an active set cannot cycle for ever)
-BLOCKED_STEP = 1e-3       # a step shorter than this fraction is blocked: strands leave, the step is solved again
 MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
+CORRECT_BELOW = 0.75       # actual / predicted decrease below which a step gets the second-order correction
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -161,46 +161,6 @@ def whitening(covariance: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((inverse.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
 
 
-def kkt_step(missing, jacobian, strands, forces, active, residual, mapping, weight, damping, coupling,
-             options, strand_weight, held: dict, gram: np.ndarray, pinned=None):
-    """One equality-constrained Gauss-Newton step over dx and the active strands' forces.
-
-    ``min |r - G dx|_W^2 + damping |dx|^2 + prox |dF|^2 + effort w.dF`` subject to
-    ``J dx - A_active dF = -missing``, the coupling rows that are equalities and the band rows
-    ``held`` at a bound ({row: value}) and the pinned bars' forces ``pinned = (values (P,) N, derivative
-    (P, E))`` driven to zero (KKT system, least squares when rank-deficient).  Returns dx (E,),
-    dF (S,) (zero off the active set) and the constraint multipliers of the equilibrium rows (E,), scaled rows.
-    """
-    n = jacobian.shape[0]
-    scale = np.tile(ROW_SCALE, n // 6)
-    c, lo, hi = coupling
-    equal = np.flatnonzero(np.isclose(lo, hi))
-    rows = np.concatenate([equal, np.array(list(held), dtype=int)])
-    targets = np.concatenate([lo[equal], np.array(list(held.values()), dtype=float)])
-    a = len(active)
-    pin_values, pin_jacobian = pinned if pinned is not None else (np.zeros(0), np.zeros((0, n)))
-    eq = np.vstack([np.hstack([scale[:, None] * jacobian, -scale[:, None] * strands[:, active]]),
-                    np.hstack([np.zeros((len(rows), n)), c[np.ix_(rows, active)]]),
-                    np.hstack([pin_jacobian, np.zeros((len(pin_values), a))])])
-    rhs = np.concatenate([-scale * missing, targets - c[rows] @ forces, -pin_values])
-    hessian = np.zeros((n + a, n + a))
-    hessian[:n, :n] = 2 * (gram + damping * np.eye(n))
-    hessian[n:, n:] = 2 * options.force_proximal * np.eye(a)
-    gradient = np.concatenate([-2 * mapping.T @ (weight @ residual), options.effort_weight * strand_weight[active]])
-    m = eq.shape[0]
-    kkt = np.block([[hessian, eq.T], [eq, np.zeros((m, m))]])
-    # least squares by complete orthogonal factorisation (LAPACK gelsy): the minimum-norm solution as
-    # with the SVD (gelsd), 2-3 times faster on these ~300-row systems
-    solution = linalg.lstsq(kkt, np.concatenate([-gradient, rhs]), cond=1e-13, lapack_driver="gelsy",
-                            check_finite=False)[0]
-    df = np.zeros(len(forces))
-    df[active] = solution[n:n + a]
-    multipliers = solution[n + a:]
-    reduced = -(scale[:, None] * strands).T @ multipliers[:n] + c[rows].T @ multipliers[n:n + len(rows)] \
-        + options.effort_weight * strand_weight
-    return solution[:n], df, reduced
-
-
 def model_decrease(step, df, residual, mapping, weight, damping, options, strand_weight) -> float:
     """Predicted decrease of chi2 (+ effort) by the linearised model, without the damping term."""
     after = residual - mapping @ step
@@ -226,6 +186,7 @@ class _Fit:
         layout = problem.model.lp.layout
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
+        self.qp = HighsSolver(warm_start=False)    # the steps' QPs
 
     def points(self, positions, rotations) -> np.ndarray:
         steps_p, steps_r = self.problem.path(positions, rotations)
@@ -250,47 +211,15 @@ class _Fit:
         r0, mapping = self.residual(positions, rotations), self.mapping(positions, rotations)
         return r0, mapping, np.asarray((mapping.T @ (self.weight @ mapping)).todense())
 
+    def strands(self, eq) -> np.ndarray:
+        """(E, S) the strands' wrench per N on the free bodies at the posture of ``eq`` (riders folded)."""
+        problem = self.problem
+        return problem.fold(eq.strands, problem.rider_arms(eq.positions[-1])).reshape(-1, len(self.strand_weight))
+
     def merit(self, positions, rotations, forces, missing, pinned_forces=()) -> float:
         """chi2 + mu (|missing|_1 on the 15 mm arm + |pinned bars' forces|_1) + effort."""
         return (self.chi2(positions, rotations) + self.options.residual_penalty * violation_l1(missing, pinned_forces)
                 + self.options.effort_weight * self.strand_weight @ forces)
-
-
-def _band_length(coupling, forces, df, held: dict) -> tuple[float, dict]:
-    """Largest fraction (<= 1) of the step that keeps the band coupling rows within their bounds,
-    and the rows that reach a bound ({row: bound})."""
-    c, lo, hi = coupling
-    value, change = c @ forces, c @ df
-    free = ~np.isclose(lo, hi) & ~np.isin(np.arange(len(lo)), list(held))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        to_hi = np.where(free & (change > 0) & np.isfinite(hi), (hi - value) / change, np.inf)
-        to_lo = np.where(free & (change < 0) & np.isfinite(lo), (lo - value) / change, np.inf)
-    limit = np.maximum(np.minimum(to_hi, to_lo), 0.0)
-    alpha = min(1.0, float(limit.min(initial=np.inf)))
-    hit = np.flatnonzero(limit <= alpha * (1 + 1e-12))
-    return alpha, {int(r): float(hi[r] if to_hi[r] <= to_lo[r] else lo[r]) for r in hit}
-
-
-def held_bands(coupling, forces, tol: float = 1e-9) -> dict:
-    """Band coupling rows at one of their bounds ({row: bound})."""
-    c, lo, hi = coupling
-    value = c @ forces
-    band = ~np.isclose(lo, hi)
-    out = {}
-    for bound in (lo, hi):
-        at = band & np.isfinite(bound) & (np.abs(value - bound) <= tol * (1 + np.abs(bound)))
-        out |= {int(r): float(bound[r]) for r in np.flatnonzero(at)}
-    return out
-
-
-def _feasible_length(forces, df) -> tuple[float, np.ndarray]:
-    """Largest fraction (<= 1) of the step that keeps F >= 0, and the strands that reach zero (all that
-    reach it within the first ``BLOCKED_STEP`` of the step when the step is blocked: they leave together)."""
-    falling = df < 0
-    limits = np.where(falling, -forces / np.where(falling, df, -1.0), np.inf)
-    alpha = min(1.0, float(limits.min(initial=np.inf)))
-    reach = BLOCKED_STEP if alpha < BLOCKED_STEP else alpha * (1 + 1e-12)
-    return alpha, np.flatnonzero(falling & (limits <= reach))
 
 
 class _Point(NamedTuple):
@@ -325,80 +254,74 @@ def _linearise(fit: _Fit, positions, rotations, forces, bars, pins: PinnedBars |
     return _Point(missing, jac, eq, pinned)
 
 
-def _blocking(coupling, forces, df, held: dict) -> tuple[float, np.ndarray, dict]:
-    """Fraction of the step (<= 1) before a strand reaches zero or a band row its bound; the strands
-    that leave and the band rows reached ({row: bound})."""
-    alpha, leaving = _feasible_length(forces, df)
-    band_alpha, reaching = _band_length(coupling, forces, df, held)
-    if band_alpha < alpha:
-        return band_alpha, np.array([], dtype=int), reaching
-    return alpha, leaving, {}
-
-
 def _trial(fit: _Fit, positions, rotations, step, forces, bars, pins: PinnedBars | None):
-    """The trial poses of ``step`` and the merit there (bars held, pinned bars' forces in the penalty)."""
+    """The trial poses of ``step``, the merit there (bars held, pinned bars' forces in the penalty) and the
+    missing wrench there (E,)."""
     problem = fit.problem
     trial = apply_step(positions, rotations, problem.free, step)
     eq = problem.equations(*trial, bars)
-    merit = fit.merit(*trial, forces, problem.missing_of(eq, forces), pins.forces(eq) if pins else ())
-    return trial, merit
+    missing = problem.missing_of(eq, forces)
+    return trial, fit.merit(*trial, forces, missing, pins.forces(eq) if pins else ()), missing
+
+
+def _corrected(fit: _Fit, elimination, trial, missing, forces, bars, pins: PinnedBars | None):
+    """The trial after the second-order correction (:func:`solve.reconcile_qp.second_order_correction`):
+    poses, merit and the correction (E,)."""
+    correction = second_order_correction(elimination, missing)
+    poses, merit, _ = _trial(fit, *trial, correction, forces, bars, pins)
+    return poses, merit, correction
 
 
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
              pins: PinnedBars | None = None):
-    """Damped Gauss-Newton steps on the constrained fit with the structure's bars held (``bars``; the
-    ``pins`` held at zero force), the strands' active set updated between steps."""
-    options, problem = fit.options, fit.problem
+    """Damped SQP steps on the constrained fit with the structure's bars held (``bars``; the ``pins``
+    held at zero force).  Each step solves the linearised problem with its bounds exactly
+    (:mod:`solve.reconcile_qp`); a step whose actual decrease falls short of the predicted one is
+    given the second-order correction and kept if that lowers the merit."""
+    options = fit.options
     damping = options.damping
-    forces = np.where(forces > ACTIVE_FORCE_N, forces, 0.0)
-    active = np.flatnonzero(forces > 0)
-    held = held_bands(fit.coupling, forces)
     point = _linearise(fit, positions, rotations, forces, bars, pins)
     merit = point.merit(fit, positions, rotations, forces)
-    gram = None                                   # G' W G, r and G of the current iterate (reset on accept)
-    repeats = 0                                   # stationary steps in a row that strands entering kept going
-    start, blocked = len(history), 0
-    while len(history) - start < iterations and blocked <= BLOCKED_LIMIT * len(forces):
+    linear = None                                 # r, G, G' W G and the elimination at the iterate (reset on accept)
+    start = len(history)
+    while len(history) - start < iterations:
         residual = point.violation() / scale
-        strands = problem.fold(point.eq.strands, problem.rider_arms(point.eq.positions[-1])).reshape(-1, len(forces))
-        if gram is None:
-            r0, mapping, gram = fit.linear(positions, rotations)
-        step, df, reduced = kkt_step(point.missing, point.jacobian, strands, forces, active, r0, mapping, fit.weight,
-                                     damping, fit.coupling, options, fit.strand_weight, held, gram, point.pinned)
-        full = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
-        entering = np.setdiff1d(np.flatnonzero(reduced < -1e-9 * (1 + np.abs(reduced).max())), active)
-        stationary = residual <= options.tol and abs(full) <= options.decrease_tol * (1.0 + merit)
-        repeats = repeats + 1 if stationary else 0
-        if stationary and (not len(entering) or repeats > STATIONARY_REPEATS):
-            return positions, rotations, forces, "converged", ""   # (degenerate: strands enter and leave again)
-        alpha, leaving, reaching = _blocking(fit.coupling, forces, df, held)
-        if alpha < BLOCKED_STEP:                      # a bound blocks the step: hold it, release the strands
-            active = np.setdiff1d(active, leaving)
-            held |= reaching
-            blocked += 1
-            if len(leaving):                          # at zero now: missing = rest - A F changes by A F_leaving
-                point = point._replace(missing=point.missing + strands[:, leaving] @ forces[leaving])
-                forces = forces.copy()
-                forces[leaving] = 0.0
-                merit = point.merit(fit, positions, rotations, forces)
+        if linear is None:
+            strands = fit.strands(point.eq)
+            linear = (*fit.linear(positions, rotations), eliminate(point.jacobian, strands, point.missing))
+            if linear[3] is None:
+                return positions, rotations, forces, "stalled", "the derivative of the missing wrench is singular"
+        r0, mapping, gram, elimination = linear
+        program = step_program(elimination, forces, r0, mapping, fit.weight, gram, damping, fit.coupling,
+                               point.pinned, options.force_proximal, options.effort_weight * fit.strand_weight)
+        qp = solve_step(fit.qp, elimination, program)
+        if not qp.optimal:
+            damping = max(damping, 1e-6) * 10.0
+            if qp.status == "infeasible" or damping > 1e14:
+                return positions, rotations, forces, "stalled", f"the step's QP: {qp.status}"
             continue
-        step, df = alpha * step, alpha * df
-        new_forces = np.maximum(forces + df, 0.0)
-        new_forces[leaving] = 0.0
+        step, df = qp.dx, qp.df
         chi_drop = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
-        predicted = chi_drop + options.residual_penalty * alpha * point.violation_l1()
-        trial, trial_merit = _trial(fit, positions, rotations, step, new_forces, bars, pins)
+        if residual <= options.tol and abs(chi_drop) <= options.decrease_tol * (1.0 + merit):
+            return positions, rotations, forces, "converged", ""
+        new_forces = np.maximum(forces + df, 0.0)
+        predicted = chi_drop + options.residual_penalty * point.violation_l1()
+        trial, trial_merit, missing = _trial(fit, positions, rotations, step, new_forces, bars, pins)
         ratio = (merit - trial_merit) / predicted if predicted > 0 else (1.0 if trial_merit <= merit else -1.0)
+        if ratio < CORRECT_BELOW:
+            corrected, corrected_merit, correction = _corrected(fit, elimination, trial, missing, new_forces, bars,
+                                                                pins)
+            if corrected_merit < trial_merit:
+                trial, trial_merit, step = corrected, corrected_merit, step + correction
+                ratio = (merit - trial_merit) / predicted if predicted > 0 else 1.0
         accepted = ratio > 0.1 or trial_merit <= merit
         history.append(Step(fit.chi2(positions, rotations), float(residual), float(damping),
                             float(np.abs(step).max()), float(ratio), bool(accepted)))
         if accepted:
             positions, rotations, forces = trial[0], trial[1], new_forces
-            active = np.union1d(np.setdiff1d(active, leaving), entering if alpha >= 1 else []).astype(int)
-            held |= reaching
             damping = damping / 3.0 if ratio > 0.75 else damping
             point = _linearise(fit, positions, rotations, forces, bars, pins)
-            merit, gram = trial_merit, None
+            merit, linear = trial_merit, None
         elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
             return (positions, rotations, forces, "converged",        # a function-value stopping rule
                     f"stopped on round-off: the proposed step changes the merit by under {MERIT_NOISE:g} of it")
@@ -407,8 +330,6 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             if damping > 1e14:
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
-    if blocked > BLOCKED_LIMIT * len(forces):
-        return positions, rotations, forces, "max_iterations", f"{blocked} steps blocked by strands reaching zero"
     return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"
 
 
@@ -510,7 +431,7 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
     statistics = None
     if status == "converged":
         missing, jac, eq = missing_jacobian(problem, positions, rotations, chain_forces, ROTATION_ARM_MM)
-        strands = problem.fold(eq.strands, problem.rider_arms(eq.positions[-1])).reshape(-1, len(chain_forces))
+        strands = fit.strands(eq)
         pin_rows = None
         if pinned.any():                              # their zero force binds the poses too
             bars = eq.structural.bar_active | pinned

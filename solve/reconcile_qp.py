@@ -1,0 +1,135 @@
+"""One step of a reconciliation: the linearised problem with all its bounds, solved exactly.
+
+At an iterate (poses x, strand forces F) the deformed equilibrium is linearised as
+``J dx - A dF = -missing`` (J the derivative of the missing wrench, :mod:`solve.wrench_derivative`;
+A the strands' unit wrenches; 6 rows per free body).  J is square (6 unknowns per free body) and
+regular, since the discs hold every body against every other (condition number about 5e5 on the
+sample), so the poses follow from the forces, ``dx = J^-1 (A dF - missing) = P dF + q``, and the
+step is a convex QP in dF alone:
+
+    min  |r - G (P dF + q)|_W^2 + lambda |P dF + q|^2 + prox |dF|^2 + effort w.dF
+    s.t. F + dF >= 0,  lo <= C (F + dF) <= hi (coupling rows),  pinned bars  B (P dF + q) = -b
+
+(r the landmark residual, G its derivative, W the inverse covariances, lambda the Levenberg-Marquardt
+damping, B and b a pinned bar's force derivative and value, :mod:`solve.reconcile_bars`).  Its 150
+unknowns take HiGHS's QP solver a few ms, and every strand and coupling row that should change its
+state changes it in the same step: a sequential quadratic programme (Nocedal & Wright 2006, ch. 18)
+instead of one bound per chain evaluation.  The linearisation ignores the curvature of the
+equations, which is large where stiff discs turn micrometres into newtons; a step it spoils (the
+Maratos effect) is repaired by the second-order correction ``dx_c = -J^-1 missing(x + dx)``
+(Nocedal & Wright 2006, 18.3), which costs one more triangular solve and one chain evaluation.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+from typing import NamedTuple
+
+import numpy as np
+import scipy.sparse as sp
+from scipy import linalg
+
+from solve.lp.highs import HighsSolver, LinearProgram
+
+RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
+
+
+class Elimination(NamedTuple):
+    """The poses' step as a function of the forces' step: ``dx = P dF + q``.
+
+    lu : LU factors of J (E, E); P : (E, S) mm per N; q : (E,) mm (rotations on the unknowns' arm)
+    """
+
+    lu: tuple
+    P: np.ndarray
+    q: np.ndarray
+
+
+class QPStep(NamedTuple):
+    """Outcome of :func:`solve_step`: status ('optimal' or HiGHS's), dx (E,) and dF (S,) N (NaN unless optimal)."""
+
+    status: str
+    dx: np.ndarray
+    df: np.ndarray
+
+    @property
+    def optimal(self) -> bool:
+        return self.status == "optimal"
+
+
+def eliminate(jacobian: np.ndarray, strands: np.ndarray, missing: np.ndarray) -> Elimination | None:
+    """Solve the linearised equilibrium ``J dx - A dF = -missing`` for dx; None if J is singular.
+
+    Parameters
+    ----------
+    jacobian : (E, E) derivative of the missing wrench by the unknowns (N, N mm per mm)
+    strands : (E, S) the strands' wrench per N on the free bodies
+    missing : (E,) missing wrench, N and N mm
+    """
+    if not np.isfinite(jacobian).all():
+        return None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", linalg.LinAlgWarning)     # a zero pivot is checked below
+        lu = linalg.lu_factor(jacobian, check_finite=False)
+    if np.min(np.abs(np.diag(lu[0]))) <= 1e-14 * np.max(np.abs(np.diag(lu[0]))):
+        return None
+    p = linalg.lu_solve(lu, strands, check_finite=False)
+    q = linalg.lu_solve(lu, -missing, check_finite=False)
+    return Elimination(lu, p, q)
+
+
+def step_program(elimination: Elimination, forces, residual, mapping, weight, gram, damping: float, coupling,
+                 pinned, force_proximal: float, effort: np.ndarray) -> LinearProgram:
+    """The QP of one step over dF (module docstring), with the coupling and pinned rows.
+
+    Parameters
+    ----------
+    forces : (S,) N, the current strand forces (feasible: >= 0, coupling rows within their bounds)
+    residual : (3N,) mm measured minus model landmarks; mapping : (3N, E) their derivative G
+    weight : (3N, 3N) W, mm^-2; gram : (E, E) G' W G
+    damping : lambda, per mm^2; coupling : (C (R, S), lower (R,), upper (R,))
+    pinned : (values (P,) N, derivative (P, E)) or None
+    force_proximal : prox, per N^2; effort : (S,) the effort term's weights (zero: off)
+    """
+    p, q = elimination.P, elimination.q
+    n_strands = len(forces)
+    curvature = gram + damping * np.eye(len(q))
+    kp = curvature @ p
+    hessian = 2.0 * (p.T @ kp) + 2.0 * force_proximal * np.eye(n_strands)
+    hessian = 0.5 * (hessian + hessian.T)
+    cost = 2.0 * (kp.T @ q) - 2.0 * p.T @ (mapping.T @ (weight @ residual)) + effort
+    c, lower, upper = coupling
+    now = c @ forces
+    rows, row_lower, row_upper = [c], [lower - now], [upper - now]
+    if pinned is not None:
+        values, derivative = pinned
+        target = -values - derivative @ q
+        rows.append(derivative @ p)
+        row_lower.append(target)
+        row_upper.append(target)
+    return LinearProgram(sp.csc_matrix(np.vstack(rows)), np.concatenate(row_lower), np.concatenate(row_upper),
+                         -forces, np.full(n_strands, np.inf), cost, sp.csc_matrix(hessian))
+
+
+def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearProgram) -> QPStep:
+    """Solve the step's QP; dx from dF by the elimination.
+
+    With prox = 1e-6 the Hessian's condition number is about 1e6 or more, and at a degenerate vertex
+    (bounds reached with zero multipliers) HiGHS's QP solver can report such a convex QP "unbounded";
+    it is then solved once more with prox raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
+    """
+    solution = solver.solve(program)
+    if not solution.optimal and solution.status != "infeasible":
+        stiffer = program.hessian + 2.0 * RETRY_PROXIMAL * sp.identity(program.shape[1], format="csc")
+        solution = solver.solve(replace(program, hessian=stiffer))
+    if not solution.optimal:
+        nan = np.full(len(elimination.q), np.nan)
+        return QPStep(solution.status, nan, np.full(program.shape[1], np.nan))
+    df = solution.x
+    return QPStep("optimal", elimination.P @ df + elimination.q, df)
+
+
+def second_order_correction(elimination: Elimination, missing_after: np.ndarray) -> np.ndarray:
+    """(E,) pose correction that removes, to first order, the missing wrench left after a step."""
+    return linalg.lu_solve(elimination.lu, -missing_after, check_finite=False)

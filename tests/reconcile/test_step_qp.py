@@ -1,0 +1,125 @@
+"""The reconciliation's step: dx eliminated through J, the bounded QP over dF, the second-order correction."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
+from solve.lp.highs import HighsSolver
+from solve.reconcile import ReconcileOptions, _Fit, reconcile
+from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program
+from solve.wrench_derivative import missing_jacobian
+from tests.reconcile.conftest import isotropic, truth_poses
+
+
+def _toy(residual, coupling_upper=np.inf, damping=0.0, forces=(0.0, 0.0)):
+    """One unknown moved by two strands (dx = dF1 + dF2), one landmark on it: the step's QP by hand."""
+    elimination = eliminate(np.eye(1), np.ones((1, 2)), np.zeros(1))
+    coupling = (np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([coupling_upper]))
+    program = step_program(elimination, np.asarray(forces, float), np.array([residual]), sp.csr_matrix([[1.0]]),
+                           sp.csr_matrix([[1.0]]), np.eye(1), damping, coupling, None, 1e-6, np.zeros(2))
+    return solve_step(HighsSolver(warm_start=False), elimination, program)
+
+
+def test_toy_step_splits_the_fit_between_equal_strands():
+    step = _toy(3.0)
+    assert step.optimal
+    np.testing.assert_allclose(step.df, [1.5, 1.5], atol=1e-5)
+    np.testing.assert_allclose(step.dx, [3.0], atol=1e-5)
+
+
+def test_toy_step_respects_the_coupling_row_and_the_bounds():
+    capped = _toy(3.0, coupling_upper=0.0)                      # F1 <= 0: all on strand 2
+    np.testing.assert_allclose(capped.df, [0.0, 3.0], atol=1e-5)
+    pushing = _toy(-3.0)                                        # the fit wants negative forces: none
+    np.testing.assert_allclose(pushing.df, [0.0, 0.0], atol=1e-6)
+    released = _toy(-3.0, forces=(1.0, 2.0))     # strands carrying force drop to zero, not below (a degenerate
+    assert released.optimal                      # vertex: solved on the retry with prox + 1e-4, hence 1e-3)
+    np.testing.assert_allclose(released.df, [-1.0, -2.0], atol=1e-3)
+    damped = _toy(3.0, damping=1.0)                             # lambda = 1 halves the step: (3 - dx)^2 + dx^2
+    np.testing.assert_allclose(damped.dx, [1.5], atol=1e-5)
+
+
+def test_singular_or_non_finite_derivative_is_refused():
+    assert eliminate(np.zeros((6, 6)), np.ones((6, 2)), np.zeros(6)) is None
+    broken = np.eye(6)
+    broken[2, 2] = np.nan
+    assert eliminate(broken, np.ones((6, 2)), np.zeros(6)) is None
+
+
+@pytest.fixture(scope="module")
+def noisy_start(model, subject):
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    problem = ConsistencyProblem(model, 1, upright)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.1, landmarks.shape)
+    fit = _Fit(problem, noisy, isotropic(len(landmarks), 0.1), ReconcileOptions())
+    forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N
+    return fit, final, forces
+
+
+def test_elimination_solves_the_linearised_equilibrium(noisy_start):
+    fit, (positions, rotations), forces = noisy_start
+    missing, jacobian, eq = missing_jacobian(fit.problem, positions, rotations, forces, ROTATION_ARM_MM)
+    strands = fit.strands(eq)
+    elimination = eliminate(jacobian, strands, missing)
+    df = np.random.default_rng(0).normal(0.0, 5.0, len(forces))
+    dx = elimination.P @ df + elimination.q
+    linearised = missing + jacobian @ dx - strands @ df
+    assert np.abs(linearised).max() < 1e-8 * np.abs(missing).max(initial=1.0) + 1e-8
+
+
+def _step(fit, positions, rotations, forces, damping=1e3):
+    missing, jacobian, eq = missing_jacobian(fit.problem, positions, rotations, forces, ROTATION_ARM_MM)
+    elimination = eliminate(jacobian, fit.strands(eq), missing)
+    r0, mapping, gram = fit.linear(positions, rotations)
+    program = step_program(elimination, forces, r0, mapping, fit.weight, gram, damping, fit.coupling, None,
+                           1e-6, np.zeros(len(forces)))
+    return elimination, program, solve_step(HighsSolver(warm_start=False), elimination, program)
+
+
+def test_step_is_feasible_and_no_feasible_point_on_its_segment_is_better(noisy_start):
+    fit, (positions, rotations), forces = noisy_start
+    _, program, step = _step(fit, positions, rotations, forces)
+    assert step.optimal
+    assert (forces + step.df >= -1e-7).all()
+    c, lower, upper = fit.coupling
+    value = c @ (forces + step.df)
+    assert (value >= lower - 1e-5).all() and (value <= upper + 1e-5).all()
+
+    def objective(df):
+        return program.cost @ df + 0.5 * df @ (program.hessian @ df)
+
+    best = objective(step.df)                           # zero (no step) and the step are feasible, so is the segment
+    assert best < objective(np.zeros_like(step.df))
+    for t in (0.25, 0.5, 0.9, 0.99):
+        assert objective(t * step.df) >= best - 1e-9 * abs(best)
+
+
+def test_second_order_correction_removes_most_of_the_curvature_residual(noisy_start):
+    fit, (positions, rotations), forces = noisy_start
+    problem = fit.problem
+    for damping, factor in ((1.0, 0.5), (1e4, 0.3)):     # 0.035 and 0.012 mm steps (measured 0.30 and 0.14)
+        elimination, _, step = _step(fit, positions, rotations, forces, damping=damping)
+        new_forces = np.maximum(forces + step.df, 0.0)
+        trial = apply_step(positions, rotations, problem.free, step.dx)
+        left = problem.missing(*trial, new_forces)
+        corrected = apply_step(*trial, problem.free, second_order_correction(elimination, left))
+        after = problem.missing(*corrected, new_forces)
+        assert np.abs(left).max() > 1.0                              # the step's linearisation error, N mm
+        assert np.abs(after).max() < factor * np.abs(left).max()
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_film_accuracy_noise_converges_in_few_sqp_steps(model, subject, seed):
+    """0.1 mm noise: whole active-set changes per step and the correction make it a few steps (the
+    one-bound-at-a-time iteration this replaced took 46 and 53 on these seeds)."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(seed).normal(0.0, 0.1, landmarks.shape)
+    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1))
+    assert out.status == "converged", out.message
+    assert len(out.history) <= 25
+    assert out.residual < 1e-6
