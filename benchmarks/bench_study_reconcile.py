@@ -22,10 +22,10 @@ from spinal.study_exec import StudyPlan, collect, execute
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "boy11"
 SIGMA_MM = 0.1
-TRIALS = 8                # per run: 4 chunks of 2 (a reconciliation takes seconds)
+TRIALS = 40               # per run with 2 workers: 8 chunks of 5 (half of them serially)
 
 
-def throughput(spec, workers: int, trials: int, reconcile: bool, chunk: int = 2) -> tuple[float, float]:
+def throughput(spec, workers: int, trials: int, reconcile: bool, chunk: int = 5) -> tuple[float, float]:
     """(trials per second, fraction of reconciliations converged) of one study run."""
     plan = StudyPlan((SIGMA_MM,), trials, 1, "landmarks", chunk, "bench", reconcile)
     with tempfile.TemporaryDirectory() as folder:
