@@ -297,7 +297,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         qp = solve_step(fit.qp, elimination, program)
         if not qp.optimal:
             damping = max(damping, 1e-6) * 10.0
-            if qp.status == "infeasible" or damping > 1e14:
+            if qp.status in ("infeasible", "refused") or damping > 1e14:
                 return positions, rotations, forces, "stalled", f"the step's QP: {qp.status}"
             continue
         step, df = qp.dx, qp.df

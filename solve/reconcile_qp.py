@@ -32,6 +32,7 @@ from scipy import linalg
 
 from solve.lp.highs import HighsSolver, LinearProgram
 
+LARGEST_CURVATURE = 1e10  # Hessian entries passed to HiGHS at most (its large_matrix_value is 1e15)
 RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
 
 
@@ -115,19 +116,38 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
 def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearProgram) -> QPStep:
     """Solve the step's QP; dx from dF by the elimination.
 
-    With prox = 1e-6 the Hessian's condition number is about 1e6 or more, and at a degenerate vertex
-    (bounds reached with zero multipliers) HiGHS's QP solver can report such a convex QP "unbounded";
-    it is then solved once more with prox raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
+    An objective whose curvature exceeds ``LARGEST_CURVATURE`` is divided down to it (the same
+    minimiser; with the damping near its 1e14 limit HiGHS refuses values above 1e15, and its
+    absolute tolerances forbid scaling the usual 1e4-1e8 down further).  With prox = 1e-6 the Hessian's condition
+    number is about 1e6 or more, and at a degenerate vertex (bounds reached with zero multipliers)
+    HiGHS's QP solver can report such a convex QP "unbounded"; it is then solved once more with prox
+    raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
     """
-    solution = solver.solve(program)
+    solution = _solve(solver, program, 0.0)
     if not solution.optimal and solution.status != "infeasible":
-        stiffer = program.hessian + 2.0 * RETRY_PROXIMAL * sp.identity(program.shape[1], format="csc")
-        solution = solver.solve(replace(program, hessian=stiffer))
+        solution = _solve(solver, program, 2.0 * RETRY_PROXIMAL)
     if not solution.optimal:
         nan = np.full(len(elimination.q), np.nan)
         return QPStep(solution.status, nan, np.full(program.shape[1], np.nan))
     df = solution.x
     return QPStep("optimal", elimination.P @ df + elimination.q, df)
+
+
+def _solve(solver: HighsSolver, program: LinearProgram, extra_curvature: float):
+    """HiGHS on ``program`` with ``extra_curvature`` added to its Hessian's diagonal, the objective
+    divided so that its curvature stays below ``LARGEST_CURVATURE``; a model HiGHS refuses is the
+    status 'refused', not an exception."""
+    hessian = program.hessian + extra_curvature * sp.identity(program.shape[1], format="csc")
+    unit = max(1.0, float(hessian.diagonal().max()) / LARGEST_CURVATURE)
+    try:
+        return solver.solve(replace(program, hessian=hessian / unit, cost=program.cost / unit))
+    except ValueError:
+        return _Refused()
+
+
+class _Refused(NamedTuple):
+    status: str = "refused"
+    optimal: bool = False
 
 
 def second_order_correction(elimination: Elimination, missing_after: np.ndarray) -> np.ndarray:

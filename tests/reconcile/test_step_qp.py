@@ -123,3 +123,23 @@ def test_film_accuracy_noise_converges_in_few_sqp_steps(model, subject, seed):
     assert out.status == "converged", out.message
     assert len(out.history) <= 25
     assert out.residual < 1e-6
+
+
+def test_step_at_the_damping_limit_is_solved_not_refused(noisy_start):
+    """lambda near its 1e14 limit puts Hessian entries above HiGHS's 1e15; the objective is scaled down."""
+    fit, (positions, rotations), forces = noisy_start
+    _, program, step = _step(fit, positions, rotations, forces, damping=1e14)
+    assert program.hessian.diagonal().max() > 1e15
+    assert step.optimal
+    assert np.abs(step.dx).max() < 1e-3                                  # the damping holds the posture
+
+
+def test_a_model_highs_refuses_is_a_status():
+    elimination = eliminate(np.eye(1), np.ones((1, 2)), np.zeros(1))
+    coupling = (np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([np.inf]))
+    program = step_program(elimination, np.zeros(2), np.array([1.0]), sp.csr_matrix([[1.0]]), sp.csr_matrix([[1.0]]),
+                           np.eye(1), 0.0, coupling, None, 1e-6, np.zeros(2))
+    broken = program.__class__(program.matrix, program.row_lower, program.row_upper, np.array([1.0, 0.0]),
+                               np.array([0.0, 1.0]), program.cost, program.hessian)   # lower > upper
+    step = solve_step(HighsSolver(warm_start=False), elimination, broken)
+    assert not step.optimal and np.isnan(step.df).all()
