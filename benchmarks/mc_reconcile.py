@@ -8,6 +8,7 @@ posterior SE against the Monte Carlo SD of the reconciled group force (ratio).
 
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 20 --misread 2 --workers 2
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --margin-N 0.1   # a truth inside
 """
 
 import argparse
@@ -21,8 +22,9 @@ from scipy.stats import kstest
 
 from geometry.rotations import quaternion_to_matrix
 from solve.chain import CompleteModel
-from solve.consistent import ConsistencyProblem
+from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.reconcile import ReconcileOptions, reconcile
+from solve.wrench_derivative import missing_jacobian
 from spinal.lp_io import read_poses, step_poses
 from spinal.subject import load_subject
 
@@ -32,7 +34,7 @@ MISREAD_LANDMARK = "L3.SP_tip"
 _STATE = {}
 
 
-def _setup():
+def _setup(margin_N: float = 0.0):
     subject = load_subject(ROOT / "sample_data/boy11")
     model = CompleteModel.from_subject(subject)
     poses = read_poses(ROOT / "sample_data/boy11/postures/consistent_small.csv")
@@ -41,15 +43,33 @@ def _setup():
         p, q = step_poses(poses, step, subject.bodies)
         out.append((p, quaternion_to_matrix(q)))
     problem = ConsistencyProblem(model, 1, out[0])
+    if margin_N > 0:
+        out[1] = interior_truth(model, problem, out[1], margin_N)
     _STATE.update(model=model, upright=out[0], final=out[1], model_path=lambda final: problem.path(*final),
-                  landmarks=model.geometry(*out[1]).landmark_position,
+                  landmarks=model.geometry(*out[1]).landmark_position, margin_N=margin_N,
                   misread=list(model.lp.layout.landmark_names).index(MISREAD_LANDMARK))
 
 
+def interior_truth(model, problem, final, margin_N: float):
+    """A truth inside the feasible postures: the final posture that the stored truth's LP forces plus
+    ``margin_N`` on every strand balance exactly (Newton on the missing wrench; the couplings keep
+    holding, with about a tenth of the margin to spare in the bands).  Returns the path's final
+    poses (riders moved with their carriers)."""
+    forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N + margin_N
+    positions, rotations = final
+    for _ in range(30):
+        missing, jacobian, _ = missing_jacobian(problem, positions, rotations, forces, ROTATION_ARM_MM)
+        if np.abs(missing).max() < 1e-9:
+            break
+        positions, rotations = apply_step(positions, rotations, problem.free, np.linalg.solve(jacobian, -missing))
+    steps_p, steps_r = problem.path(positions, rotations)
+    return steps_p[-1], steps_r[-1]
+
+
 def trial(args):
-    seed, sigma, misread, max_iterations = args
-    if not _STATE:
-        _setup()
+    seed, sigma, misread, max_iterations, margin_N = args
+    if _STATE.get("margin_N") != margin_N:
+        _setup(margin_N)
     s = _STATE
     rng = np.random.default_rng(seed)
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
@@ -74,10 +94,10 @@ def binomial_interval(k: int, n: int) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
-def truth_groups():
-    """Group forces (N) of the chain's own deformed LP on the stored truth."""
-    if not _STATE:
-        _setup()
+def truth_groups(margin_N: float = 0.0):
+    """Group forces (N) of the chain's own deformed LP on the truth."""
+    if _STATE.get("margin_N") != margin_N:
+        _setup(margin_N)
     s = _STATE
     result = s["model"].run(*s["model_path"](s["final"]), tables=False)
     forces = result.deformed.strand_force_N
@@ -87,7 +107,8 @@ def truth_groups():
 
 def report(rows, args, elapsed):
     ok = [r for r in rows if r["converged"]]
-    print(f"sigma {args.sigma} mm, misread {args.misread} mm, {args.trials} trials, {elapsed:.0f} s "
+    print(f"sigma {args.sigma} mm, misread {args.misread} mm, truth margin {args.margin_N} N, {args.trials} trials, "
+          f"{elapsed:.0f} s "
           f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
           f"median steps {np.median([r['steps'] for r in rows]):.0f}")
     failed = [f"{r['status']}: {r['message']}" for r in rows if not r["converged"]]
@@ -110,7 +131,7 @@ def report(rows, args, elapsed):
     print(f"measurement test: trials with a suspect {k_f}/{len(ok)} "
           f"(95 % interval {binomial_interval(k_f, len(ok))[0]:.3f}-{binomial_interval(k_f, len(ok))[1]:.3f}); "
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
-    truth = truth_groups()
+    truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
     n = len(ok)
     for j, name in enumerate(ok[0]["names"]):
@@ -132,11 +153,14 @@ def main():
     parser.add_argument("--misread", type=float, default=0.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--max-iterations", dest="max_iterations", type=int, default=ReconcileOptions().max_iterations)
+    parser.add_argument("--margin-N", dest="margin_N", type=float, default=0.0,
+                        help="truth inside the feasible postures: balanced by the LP forces + this on every strand")
     args = parser.parse_args()
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        rows = list(pool.map(trial, [(int(s), args.sigma, args.misread, args.max_iterations) for s in seeds]))
+        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N) for s in seeds]
+        rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
 
 

@@ -39,9 +39,8 @@ import scipy.sparse as sp
 
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
-from solve.lp.highs import HighsSolver
 from solve.reconcile_bars import PinnedBars, alternating_bars, pin, pinned_rows
-from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program
+from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program, step_solver
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -186,7 +185,7 @@ class _Fit:
         layout = problem.model.lp.layout
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
-        self.qp = HighsSolver(warm_start=False)    # the steps' QPs
+        self.qp = step_solver()                     # the steps' QPs
 
     def points(self, positions, rotations) -> np.ndarray:
         steps_p, steps_r = self.problem.path(positions, rotations)

@@ -33,6 +33,9 @@ from scipy import linalg
 from solve.lp.highs import HighsSolver, LinearProgram
 
 LARGEST_CURVATURE = 1e10  # Hessian entries passed to HiGHS at most (its large_matrix_value is 1e15)
+RELATIVE_PROXIMAL = 1e-14  # prox at least this times the largest curvature (condition number at most ~1e14)
+QP_ITERATION_LIMIT = 20000  # HiGHS QP iterations per step at most (0.1 mm: median 280, largest 510 of 167 QPs)
+QP_TIME_LIMIT_S = 10.0      # and seconds (a backstop; at 1e-4 mm noise one QP ran into HiGHS's default 60 s)
 RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
 
 
@@ -91,13 +94,17 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
     weight : (3N, 3N) W, mm^-2; gram : (E, E) G' W G
     damping : lambda, per mm^2; coupling : (C (R, S), lower (R,), upper (R,))
     pinned : (values (P,) N, derivative (P, E)) or None
-    force_proximal : prox, per N^2; effort : (S,) the effort term's weights (zero: off)
+    force_proximal : prox, per N^2 (raised to ``RELATIVE_PROXIMAL`` of the largest curvature: with
+        1e-4 mm landmark SDs the curvature reaches 1e16 times prox and HiGHS's QP solver fails);
+        effort : (S,) the effort term's weights (zero: off)
     """
     p, q = elimination.P, elimination.q
     n_strands = len(forces)
     curvature = gram + damping * np.eye(len(q))
     kp = curvature @ p
-    hessian = 2.0 * (p.T @ kp) + 2.0 * force_proximal * np.eye(n_strands)
+    hessian = 2.0 * (p.T @ kp)
+    proximal = max(force_proximal, RELATIVE_PROXIMAL * float(np.diag(hessian).max()))
+    hessian += 2.0 * proximal * np.eye(n_strands)
     hessian = 0.5 * (hessian + hessian.T)
     cost = 2.0 * (kp.T @ q) - 2.0 * p.T @ (mapping.T @ (weight @ residual)) + effort
     c, lower, upper = coupling
@@ -111,6 +118,13 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
         row_upper.append(target)
     return LinearProgram(sp.csc_matrix(np.vstack(rows)), np.concatenate(row_lower), np.concatenate(row_upper),
                          -forces, np.full(n_strands, np.inf), cost, sp.csc_matrix(hessian))
+
+
+def step_solver() -> HighsSolver:
+    """A HiGHS instance for the steps' QPs, with the iteration and time limits above."""
+    solver = HighsSolver(warm_start=False, time_limit_s=QP_TIME_LIMIT_S)
+    solver.highs.setOptionValue("qp_iteration_limit", QP_ITERATION_LIMIT)
+    return solver
 
 
 def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearProgram) -> QPStep:
