@@ -58,7 +58,7 @@ class ReconcileOptions:
         own LP to about 1e-9 of it)
     decrease_tol : converged when the equations hold to ``tol`` and the next QP predicts a decrease
         of the merit below this times (1 + merit) (first-order optimality)
-    max_iterations : Gauss-Newton steps at most (all rounds)
+    max_iterations : SQP steps at most (all rounds)
     bar_rounds : rounds of "converge with the bars held, apply the tension-only rule" at most
     damping : initial Levenberg-Marquardt weight of |dx|^2 (chi-square per mm^2; the trust region)
     residual_penalty : mu, per N of linearised residual (exact-penalty weight; moment rows on 15 mm)

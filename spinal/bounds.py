@@ -36,7 +36,7 @@ MAX_SIGMAS = 100               # sigmas in one study sweep
 MAX_STEPS = 1000               # posture increments (nodes --steps, geometry.steps)
 MAX_INCREMENTS = 1000          # structural --increments
 MAX_CHUNK = 100_000            # trials per chunk
-MAX_ITERATIONS = 100_000       # Gauss-Newton steps of one reconciliation (a converging one takes tens to hundreds)
+MAX_ITERATIONS = 100_000       # SQP steps of one reconciliation (a converging one takes a few to tens)
 MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 

@@ -68,7 +68,7 @@ class ReconcileConfig:
     """[reconcile] (docs/reconcile.md)"""
     enabled: bool = False                       # also reconcile the final posture into reconciled/
     gross_error_sd: float = 4.0                 # normalised adjustment (SD) beyond which a landmark is suspect
-    max_iterations: int = 1000                  # Gauss-Newton steps at most
+    max_iterations: int = 1000                  # SQP steps at most
     bar_rounds: int = 20                        # rounds of "bars held, then the tension-only rule" at most
     tol: float = 1e-8                           # largest missing wrench at the end, of the largest load
 

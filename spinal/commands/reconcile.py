@@ -26,7 +26,7 @@ def register(subparsers) -> None:
     parser.add_argument("--gross-error-sd", type=float, default=None, metavar="SD",
                         help="normalised adjustment beyond which a landmark is suspect. Default: 4 (or [reconcile])")
     parser.add_argument("--max-iterations", type=int, default=None, metavar="N",
-                        help="Gauss-Newton steps at most. Default: 1000 (or [reconcile])")
+                        help="SQP steps at most. Default: 1000 (or [reconcile])")
     add_out(parser, "OUT_DIR", "output folder (required); replaced only when everything succeeded")
     parser.set_defaults(func=run)
 

@@ -71,7 +71,7 @@ def register(subparsers) -> None:
                    help="with --reconcile: normalised adjustment (SD) beyond which a landmark is suspect; "
                         "default [reconcile] gross_error_sd (4)")
     p.add_argument("--max-iterations", dest="max_iterations", type=int, default=None, metavar="N",
-                   help="with --reconcile: Gauss-Newton steps of a reconciliation at most (count); "
+                   help="with --reconcile: SQP steps of a reconciliation at most (count); "
                         "default [reconcile] max_iterations (1000)")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar (trials per second); default: shown")

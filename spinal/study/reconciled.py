@@ -34,7 +34,7 @@ def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names) ->
 
     Returns ``reconciled_`` + the force columns (N, % of the truth), ``reconciled_se_<group>_N``
     (posterior SE, N), ``reconciled_converged`` (bool), ``reconciled_status``,
-    ``reconciled_steps`` (trial Gauss-Newton steps), ``reconciled_chi2``, ``reconciled_dof``,
+    ``reconciled_steps`` (trial SQP steps), ``reconciled_chi2``, ``reconciled_dof``,
     ``reconciled_p_value``, ``reconciled_suspects`` (landmarks beyond the gross-error threshold)
     and ``reconciled_largest_adjustment_mm``; the statistics are NaN when it did not converge
     (they are computed only at a converged solution).
