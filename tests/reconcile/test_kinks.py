@@ -52,16 +52,19 @@ def test_a_pinned_bar_ends_at_zero_force_with_the_equilibrium_holding(model, sub
     assert fit.chi2(positions, rotations) > 1e-6                         # the posture had to move for it
 
 
-@pytest.mark.parametrize("seed", [1, 2, 4])
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
 def test_film_accuracy_noise_converges_with_the_rule_holding(model, subject, seed):
     """0.1 mm noise: the iteration ends converged (round-off and alternating bars no longer stall
-    it), the equilibrium with the tension-only rule applied at the result holds to 1e-6."""
+    it), in a few SQP steps (whole active-set changes per step and the second-order correction; the
+    one-bound-at-a-time iteration this replaced took 36-53 on these seeds), and the equilibrium with
+    the tension-only rule applied at the result holds to 1e-6."""
     upright = truth_poses(subject, "consistent_small", 0)
     final = truth_poses(subject, "consistent_small", 1)
     landmarks = model.geometry(*final).landmark_position
     noisy = landmarks + np.random.default_rng(seed).normal(0.0, 0.1, landmarks.shape)
     out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1))
     assert out.status == "converged", out.message
+    assert len(out.history) <= 25
     assert out.residual < 1e-6
     assert out.result.largest_slack <= 1e-6 * out.result.largest_load_N
     assert 0.001 < out.statistics.p_value                                 # clean data pass the global test

@@ -6,7 +6,7 @@ import scipy.sparse as sp
 
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.lp.highs import HighsSolver
-from solve.reconcile import ReconcileOptions, _Fit, reconcile
+from solve.reconcile import ReconcileOptions, _Fit
 from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program
 from solve.wrench_derivative import missing_jacobian
 from tests.reconcile.conftest import isotropic, truth_poses
@@ -109,20 +109,6 @@ def test_second_order_correction_removes_most_of_the_curvature_residual(noisy_st
         after = problem.missing(*corrected, new_forces)
         assert np.abs(left).max() > 1.0                              # the step's linearisation error, N mm
         assert np.abs(after).max() < factor * np.abs(left).max()
-
-
-@pytest.mark.parametrize("seed", [3, 5])
-def test_film_accuracy_noise_converges_in_few_sqp_steps(model, subject, seed):
-    """0.1 mm noise: whole active-set changes per step and the correction make it a few steps (the
-    one-bound-at-a-time iteration this replaced took 46 and 53 on these seeds)."""
-    upright = truth_poses(subject, "consistent_small", 0)
-    final = truth_poses(subject, "consistent_small", 1)
-    landmarks = model.geometry(*final).landmark_position
-    noisy = landmarks + np.random.default_rng(seed).normal(0.0, 0.1, landmarks.shape)
-    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1))
-    assert out.status == "converged", out.message
-    assert len(out.history) <= 25
-    assert out.residual < 1e-6
 
 
 def test_step_at_the_damping_limit_is_solved_not_refused(noisy_start):
