@@ -39,13 +39,22 @@ import scipy.sparse as sp
 
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
-from solve.reconcile_bars import PinnedBars, alternating_bars, pin, pinned_rows
-from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program, step_solver
+from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
+from solve.reconcile_qp import (
+    eliminate,
+    equilibrium_multipliers,
+    second_order_correction,
+    solve_step,
+    step_program,
+    step_solver,
+)
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
 MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
 CORRECT_BELOW = 0.75       # actual / predicted decrease below which a step gets the second-order correction
+LARGEST_PENALTY = 1e12     # mu at most (per N)
+PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # stalled if that many accepted steps lower the merit by less than this
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -186,6 +195,7 @@ class _Fit:
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
         self.qp = step_solver()                     # the steps' QPs
+        self.penalty = options.residual_penalty     # mu, raised above the multipliers as they appear
 
     def points(self, positions, rotations) -> np.ndarray:
         steps_p, steps_r = self.problem.path(positions, rotations)
@@ -217,7 +227,7 @@ class _Fit:
 
     def merit(self, positions, rotations, forces, missing, pinned_forces=()) -> float:
         """chi2 + mu (|missing|_1 on the 15 mm arm + |pinned bars' forces|_1) + effort."""
-        return (self.chi2(positions, rotations) + self.options.residual_penalty * violation_l1(missing, pinned_forces)
+        return (self.chi2(positions, rotations) + self.penalty * violation_l1(missing, pinned_forces)
                 + self.options.effort_weight * self.strand_weight @ forces)
 
 
@@ -258,9 +268,13 @@ def _trial(fit: _Fit, positions, rotations, step, forces, bars, pins: PinnedBars
     missing wrench there (E,)."""
     problem = fit.problem
     trial = apply_step(positions, rotations, problem.free, step)
-    eq = problem.equations(*trial, bars)
+    try:
+        eq = problem.equations(*trial, bars)
+    except ValueError:                            # a posture the model cannot build: the step is rejected
+        return trial, np.inf, np.full(len(step), np.nan)
     missing = problem.missing_of(eq, forces)
-    return trial, fit.merit(*trial, forces, missing, pins.forces(eq) if pins else ()), missing
+    merit = fit.merit(*trial, forces, missing, pins.forces(eq) if pins else ())
+    return trial, (merit if np.isfinite(merit) else np.inf), missing
 
 
 def _corrected(fit: _Fit, elimination, trial, missing, forces, bars, pins: PinnedBars | None):
@@ -269,6 +283,31 @@ def _corrected(fit: _Fit, elimination, trial, missing, forces, bars, pins: Pinne
     correction = second_order_correction(elimination, missing)
     poses, merit, _ = _trial(fit, *trial, correction, forces, bars, pins)
     return poses, merit, correction
+
+
+def _step(fit: _Fit, point: _Point, linear, forces, damping: float):
+    """The step's QP at this damping (:mod:`solve.reconcile_qp`): the QP outcome and the decrease of
+    chi-square (+ effort) that the linearised model predicts for it."""
+    options = fit.options
+    r0, mapping, gram, elimination = linear
+    program = step_program(elimination, forces, r0, mapping, fit.weight, gram, damping, fit.coupling, point.pinned,
+                           options.force_proximal, options.effort_weight * fit.strand_weight)
+    qp = solve_step(fit.qp, elimination, program)
+    if not qp.optimal:
+        return qp, np.nan
+    return qp, model_decrease(qp.dx, qp.df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
+
+
+def _raise_penalty(fit: _Fit, qp, linear, damping: float) -> bool:
+    """Raise mu above 1.1 times the largest equilibrium multiplier of this step (exactness of the l1
+    merit; 148 per N at 0.01 mm against the default 100); True if it changed."""
+    r0, mapping, gram, elimination = linear
+    y = equilibrium_multipliers(elimination, qp.dx, r0, mapping, fit.weight, gram, damping)
+    needed = 1.1 * float(np.abs(y / np.tile(ROW_SCALE, len(y) // 6)).max())
+    if needed > fit.penalty and fit.penalty < LARGEST_PENALTY:
+        fit.penalty = min(needed, LARGEST_PENALTY)
+        return True
+    return False
 
 
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
@@ -282,34 +321,42 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     point = _linearise(fit, positions, rotations, forces, bars, pins)
     merit = point.merit(fit, positions, rotations, forces)
     linear = None                                 # r, G, G' W G and the elimination at the iterate (reset on accept)
-    start = len(history)
+    start, merits = len(history), [merit]          # merits: after each accepted step
     while len(history) - start < iterations:
         residual = point.violation() / scale
+        if len(merits) > PROGRESS_STEPS and merits[-PROGRESS_STEPS - 1] - merit <= PROGRESS_TOL * (1.0 + merit):
+            return (positions, rotations, forces, "stalled",
+                    f"no progress: {PROGRESS_STEPS} accepted steps lowered the merit by under {PROGRESS_TOL:g} of it")
         if linear is None:
-            strands = fit.strands(point.eq)
-            linear = (*fit.linear(positions, rotations), eliminate(point.jacobian, strands, point.missing))
-            if linear[3] is None:
+            elimination = eliminate(point.jacobian, fit.strands(point.eq), point.missing) \
+                if np.isfinite(point.missing).all() else None
+            if elimination is None:
                 return positions, rotations, forces, "stalled", "the derivative of the missing wrench is singular"
-        r0, mapping, gram, elimination = linear
-        program = step_program(elimination, forces, r0, mapping, fit.weight, gram, damping, fit.coupling,
-                               point.pinned, options.force_proximal, options.effort_weight * fit.strand_weight)
-        qp = solve_step(fit.qp, elimination, program)
+            linear = (*fit.linear(positions, rotations), elimination)
+        qp, chi_drop = _step(fit, point, linear, forces, damping)
         if not qp.optimal:
             damping = max(damping, 1e-6) * 10.0
-            if qp.status in ("infeasible", "refused") or damping > 1e14:
+            if qp.status in ("infeasible", "refused", "non-finite") or damping > 1e14:
                 return positions, rotations, forces, "stalled", f"the step's QP: {qp.status}"
             continue
-        step, df = qp.dx, qp.df
-        chi_drop = model_decrease(step, df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
-        if residual <= options.tol and abs(chi_drop) <= options.decrease_tol * (1.0 + merit):
+        if _raise_penalty(fit, qp, linear, damping):
+            merit = point.merit(fit, positions, rotations, forces)
+        small = abs(chi_drop) <= options.decrease_tol * (1.0 + merit)
+        if residual <= options.tol and small and damping > 0:
+            # stationary at this damping: confirm without it (the decrease shrinks like 1 / damping)
+            undamped, undamped_drop = _step(fit, point, linear, forces, 0.0)
+            if undamped.optimal and abs(undamped_drop) > options.decrease_tol * (1.0 + merit):
+                qp, chi_drop, damping, small = undamped, undamped_drop, 0.0, False
+        if residual <= options.tol and small:
             return positions, rotations, forces, "converged", ""
+        step, df = qp.dx, qp.df
         new_forces = np.maximum(forces + df, 0.0)
-        predicted = chi_drop + options.residual_penalty * point.violation_l1()
+        pins_after = np.abs(point.pinned[0] + point.pinned[1] @ step).sum() if point.pinned is not None else 0.0
+        predicted = chi_drop + fit.penalty * (point.violation_l1() - pins_after)   # the linearised merit's decrease
         trial, trial_merit, missing = _trial(fit, positions, rotations, step, new_forces, bars, pins)
         ratio = (merit - trial_merit) / predicted if predicted > 0 else (1.0 if trial_merit <= merit else -1.0)
-        if ratio < CORRECT_BELOW:
-            corrected, corrected_merit, correction = _corrected(fit, elimination, trial, missing, new_forces, bars,
-                                                                pins)
+        if ratio < CORRECT_BELOW and np.isfinite(missing).all():
+            corrected, corrected_merit, correction = _corrected(fit, linear[3], trial, missing, new_forces, bars, pins)
             if corrected_merit < trial_merit:
                 trial, trial_merit, step = corrected, corrected_merit, step + correction
                 ratio = (merit - trial_merit) / predicted if predicted > 0 else 1.0
@@ -321,6 +368,7 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             damping = damping / 3.0 if ratio > 0.75 else damping
             point = _linearise(fit, positions, rotations, forces, bars, pins)
             merit, linear = trial_merit, None
+            merits.append(merit)
         elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
             return (positions, rotations, forces, "converged",        # a function-value stopping rule
                     f"stopped on round-off: the proposed step changes the merit by under {MERIT_NOISE:g} of it")
@@ -356,7 +404,7 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
         states.append(bars & ~pinned)
         alternating = alternating_bars(states, rule & ~pinned)
         if alternating is not None:
-            pinned = pinned | alternating
+            pinned = pinned | nearest_kink(problem, positions, rotations, alternating)
             states = []
         bars = rule
     message = f"the bars' tension-only state still changing after {options.bar_rounds} rounds"

@@ -52,6 +52,18 @@ def alternating_bars(states: list, state: np.ndarray) -> np.ndarray | None:
     return None
 
 
+def nearest_kink(problem, positions, rotations, alternating: np.ndarray) -> np.ndarray:
+    """The one bar of ``alternating`` closest to its kink, as a mask: the smallest |k e . d| (the force
+    it would carry held on; the elongation is the poses' own, whatever the other bars do).  Pinning all
+    alternating bars at once held up to 7 at 1 mm noise, some of them only alternating because their
+    neighbours did, and the iteration could no longer reach zero force on all of them."""
+    eq = problem.equations(positions, rotations, np.ones_like(alternating))
+    force = np.where(alternating, np.abs(eq.structural.bar_force), np.inf)
+    nearest = np.zeros_like(alternating)
+    nearest[np.unravel_index(int(np.argmin(force)), force.shape)] = True
+    return nearest
+
+
 def pin(problem, mask: np.ndarray) -> PinnedBars:
     """:class:`PinnedBars` for ``mask``; the columns are the unknowns of the bodies of the bars' levels
     (all unknowns when intermediate steps exist: the column interpolation couples a body to those below)."""

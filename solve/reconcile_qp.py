@@ -36,6 +36,7 @@ LARGEST_CURVATURE = 1e10  # Hessian entries passed to HiGHS at most (its large_m
 RELATIVE_PROXIMAL = 1e-14  # prox at least this times the largest curvature (condition number at most ~1e14)
 QP_ITERATION_LIMIT = 20000  # HiGHS QP iterations per step at most (0.1 mm: median 280, largest 510 of 167 QPs)
 QP_TIME_LIMIT_S = 10.0      # and seconds (a backstop; at 1e-4 mm noise one QP ran into HiGHS's default 60 s)
+PIN_WEIGHT = 1e3          # a pinned bar's quadratic penalty over the largest curvature (step_program)
 RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
 
 
@@ -85,7 +86,7 @@ def eliminate(jacobian: np.ndarray, strands: np.ndarray, missing: np.ndarray) ->
 
 def step_program(elimination: Elimination, forces, residual, mapping, weight, gram, damping: float, coupling,
                  pinned, force_proximal: float, effort: np.ndarray) -> LinearProgram:
-    """The QP of one step over dF (module docstring), with the coupling and pinned rows.
+    """The QP of one step over dF (module docstring), with the coupling rows and the pinned bars.
 
     Parameters
     ----------
@@ -93,10 +94,14 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
     residual : (3N,) mm measured minus model landmarks; mapping : (3N, E) their derivative G
     weight : (3N, 3N) W, mm^-2; gram : (E, E) G' W G
     damping : lambda, per mm^2; coupling : (C (R, S), lower (R,), upper (R,))
-    pinned : (values (P,) N, derivative (P, E)) or None
+    pinned : (values b (P,) N, derivative B (P, E)) or None: the linearised pinned-bar forces
+        ``b + B dx`` enter as the quadratic penalty ``rho |b + B dx|^2``, rho ``PIN_WEIGHT`` times the
+        largest curvature over the largest |B P| row squared (so they end below 1e-9 N where the
+        fit lets them).  As equations they made HiGHS's QP solver fail ("solve error") whenever a
+        pinned bar's row was degenerate at the start (its force already zero).
     force_proximal : prox, per N^2 (raised to ``RELATIVE_PROXIMAL`` of the largest curvature: with
-        1e-4 mm landmark SDs the curvature reaches 1e16 times prox and HiGHS's QP solver fails);
-        effort : (S,) the effort term's weights (zero: off)
+        1e-4 mm landmark SDs the curvature reaches 1e16 times prox and HiGHS's QP solver fails)
+    effort : (S,) the effort term's weights (zero: off)
     """
     p, q = elimination.P, elimination.q
     n_strands = len(forces)
@@ -105,19 +110,30 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
     hessian = 2.0 * (p.T @ kp)
     proximal = max(force_proximal, RELATIVE_PROXIMAL * float(np.diag(hessian).max()))
     hessian += 2.0 * proximal * np.eye(n_strands)
-    hessian = 0.5 * (hessian + hessian.T)
     cost = 2.0 * (kp.T @ q) - 2.0 * p.T @ (mapping.T @ (weight @ residual)) + effort
+    if pinned is not None and len(pinned[0]):
+        values, derivative = pinned
+        rows, target = derivative @ p, -values - derivative @ q          # pinned forces: rows dF - target
+        rho = PIN_WEIGHT * float(np.diag(hessian).max()) / max(float((rows ** 2).sum(axis=1).max()), 1e-300)
+        hessian += 2.0 * rho * rows.T @ rows
+        cost -= 2.0 * rho * rows.T @ target
+    hessian = 0.5 * (hessian + hessian.T)
     c, lower, upper = coupling
     now = c @ forces
-    rows, row_lower, row_upper = [c], [lower - now], [upper - now]
-    if pinned is not None:
-        values, derivative = pinned
-        target = -values - derivative @ q
-        rows.append(derivative @ p)
-        row_lower.append(target)
-        row_upper.append(target)
-    return LinearProgram(sp.csc_matrix(np.vstack(rows)), np.concatenate(row_lower), np.concatenate(row_upper),
-                         -forces, np.full(n_strands, np.inf), cost, sp.csc_matrix(hessian))
+    return LinearProgram(sp.csc_matrix(c), lower - now, upper - now, -forces, np.full(n_strands, np.inf), cost,
+                         sp.csc_matrix(hessian))
+
+
+def equilibrium_multipliers(elimination: Elimination, step: np.ndarray, residual, mapping, weight, gram,
+                            damping: float) -> np.ndarray:
+    """(E,) multipliers y of the linearised equilibrium rows at a step's solution, per N or N mm.
+
+    Stationarity in dx of ``f + y'(J dx - A dF + missing)`` gives ``J' y = -grad_dx f`` with
+    ``grad_dx f = 2 (G'WG + lambda) dx - 2 G'W r``.  The l1 merit is exact when its penalty exceeds
+    |y_i| / ROW_SCALE_i (Nocedal & Wright 2006, theorem 17.3).
+    """
+    gradient = 2.0 * (gram @ step + damping * step) - 2.0 * mapping.T @ (weight @ residual)
+    return -linalg.lu_solve(elimination.lu, gradient, trans=1, check_finite=False)
 
 
 def step_solver() -> HighsSolver:
@@ -140,11 +156,15 @@ def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearPro
     solution = _solve(solver, program, 0.0)
     if not solution.optimal and solution.status != "infeasible":
         solution = _solve(solver, program, 2.0 * RETRY_PROXIMAL)
-    if not solution.optimal:
-        nan = np.full(len(elimination.q), np.nan)
-        return QPStep(solution.status, nan, np.full(program.shape[1], np.nan))
-    df = solution.x
-    return QPStep("optimal", elimination.P @ df + elimination.q, df)
+    n_strands = elimination.P.shape[1]
+    if not solution.optimal or not np.isfinite(solution.x).all():
+        status = solution.status if not solution.optimal else "non-finite"
+        return QPStep(status, np.full(len(elimination.q), np.nan), np.full(n_strands, np.nan))
+    df = solution.x[:n_strands]
+    dx = elimination.P @ df + elimination.q
+    if not np.isfinite(dx).all():
+        return QPStep("non-finite", dx, df)
+    return QPStep("optimal", dx, df)
 
 
 def _solve(solver: HighsSolver, program: LinearProgram, extra_curvature: float):

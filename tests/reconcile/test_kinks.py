@@ -5,7 +5,7 @@ import pytest
 
 from solve.consistent import ConsistencyProblem
 from solve.reconcile import ReconcileOptions, _Fit, _iterate, reconcile
-from solve.reconcile_bars import alternating_bars, pin
+from solve.reconcile_bars import alternating_bars, nearest_kink, pin
 from tests.reconcile.conftest import isotropic, truth_poses
 
 
@@ -16,6 +16,19 @@ def test_alternating_bars_are_those_that_change_within_the_cycle():
     assert alternating_bars([a], b) is None                       # no repeat yet
     assert np.array_equal(alternating_bars([a, b], a), [[[False, True, True, False]]])
     assert np.array_equal(alternating_bars([c, a, b], a), [[[False, True, True, False]]])  # cycle from a on
+
+
+def test_the_bar_pinned_is_the_alternating_one_nearest_its_kink(model, subject):
+    problem = ConsistencyProblem(model, 1, truth_poses(subject, "consistent_small", 0))
+    final = truth_poses(subject, "consistent_small", 1)
+    force = np.abs(problem.equations(*final, np.ones_like(problem.equations(*final).structural.bar_active))
+                   .structural.bar_force)
+    order = np.argsort(force, axis=None)
+    small, large = np.unravel_index(order[5], force.shape), np.unravel_index(order[-5], force.shape)
+    alternating = np.zeros_like(force, dtype=bool)
+    alternating[small] = alternating[large] = True
+    chosen = nearest_kink(problem, *final, alternating)
+    assert chosen.sum() == 1 and chosen[small] and force[large] > force[small]
 
 
 def test_pinned_columns_are_the_unknowns_of_the_bars_level(model, subject):

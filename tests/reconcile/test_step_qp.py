@@ -6,8 +6,8 @@ import scipy.sparse as sp
 
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.lp.highs import HighsSolver
-from solve.reconcile import ReconcileOptions, _Fit
-from solve.reconcile_qp import eliminate, second_order_correction, solve_step, step_program
+from solve.reconcile import ReconcileOptions, _Fit, reconcile
+from solve.reconcile_qp import eliminate, equilibrium_multipliers, second_order_correction, solve_step, step_program
 from solve.wrench_derivative import missing_jacobian
 from tests.reconcile.conftest import isotropic, truth_poses
 
@@ -38,6 +38,44 @@ def test_toy_step_respects_the_coupling_row_and_the_bounds():
     np.testing.assert_allclose(released.df, [-1.0, -2.0], atol=1e-3)
     damped = _toy(3.0, damping=1.0)                             # lambda = 1 halves the step: (3 - dx)^2 + dx^2
     np.testing.assert_allclose(damped.dx, [1.5], atol=1e-5)
+
+
+def _toy_program(residual, missing, forces, coupling_upper, damping):
+    """J = 2, two strands (dx = (dF1 + dF2 - missing) / 2), one landmark on the unknown, F1 <= upper."""
+    elimination = eliminate(np.array([[2.0]]), np.ones((1, 2)), np.array([missing]))
+    coupling = (np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([coupling_upper]))
+    program = step_program(elimination, np.asarray(forces, float), np.array([residual]), sp.csr_matrix([[1.0]]),
+                           sp.csr_matrix([[1.0]]), np.eye(1), damping, coupling, None, 1e-6, np.zeros(2))
+    return elimination, program
+
+
+def test_toy_step_with_a_missing_wrench_damping_and_a_binding_band():
+    """min (3 - dx)^2 + dx^2 with dx = (u - 1) / 2, u = dF1 + dF2: dx = 1.5, u = 4; F = (1, 0) and
+    F1 <= 1.5 leave dF1 = 0.5, dF2 = 3.5 (the missing wrench and the current forces both matter)."""
+    elimination, program = _toy_program(3.0, 1.0, (1.0, 0.0), 1.5, 1.0)
+    step = solve_step(HighsSolver(warm_start=False), elimination, program)
+    assert step.optimal
+    np.testing.assert_allclose(step.dx, [1.5], atol=1e-5)
+    np.testing.assert_allclose(step.df, [0.5, 3.5], atol=1e-4)
+
+
+def test_multipliers_are_the_optimal_value_s_sensitivity_to_the_missing_wrench():
+    """Envelope theorem: d(optimal objective) / d(missing) = y, the equilibrium row's multiplier (the
+    fit wants both strands below zero, so their bounds bind and the missing wrench costs chi-square)."""
+    def optimum(missing):
+        elimination, program = _toy_program(-3.0, missing, (1.0, 1.0), np.inf, 0.5)
+        step = solve_step(HighsSolver(warm_start=False), elimination, program)
+        value = (-3.0 - step.dx[0]) ** 2 + 0.5 * step.dx[0] ** 2 + 1e-6 * step.df @ step.df
+        return value, elimination, step
+
+    value, elimination, step = optimum(1.0)
+    np.testing.assert_allclose(step.df, [-1.0, -1.0], atol=1e-4)
+    y = equilibrium_multipliers(elimination, step.dx, np.array([-3.0]), sp.csr_matrix([[1.0]]),
+                                sp.csr_matrix([[1.0]]), np.eye(1), 0.5)
+    h = 1e-3
+    slope = (optimum(1.0 + h)[0] - optimum(1.0 - h)[0]) / (2 * h)
+    assert abs(y[0]) > 0.1
+    np.testing.assert_allclose(y[0], slope, rtol=1e-3)
 
 
 def test_singular_or_non_finite_derivative_is_refused():
@@ -129,3 +167,18 @@ def test_a_model_highs_refuses_is_a_status():
                                np.array([0.0, 1.0]), program.cost, program.hessian)   # lower > upper
     step = solve_step(HighsSolver(warm_start=False), elimination, broken)
     assert not step.optimal and np.isnan(step.df).all()
+
+
+def test_stationarity_does_not_depend_on_the_damping(model, subject):
+    """A large damping shrinks the predicted decrease like 1 / damping; the stopping test confirms
+    without it, so damping 1e6 ends at the default's optimum instead of where it starts."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.1, landmarks.shape)
+    cov = isotropic(len(landmarks), 0.1)
+    default = reconcile(model, upright, final, noisy, cov)
+    damped = reconcile(model, upright, final, noisy, cov, ReconcileOptions(damping=1e6))
+    assert default.converged and damped.converged, damped.message
+    assert len(damped.history) > 0
+    assert abs(damped.statistics.chi2 - default.statistics.chi2) < 1e-3 * default.statistics.chi2
