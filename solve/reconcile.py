@@ -465,16 +465,17 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
     """
     problem, model = fit.problem, fit.problem.model
     steps_p, steps_r = problem.path(positions, rotations)
-    result = model.run(steps_p, steps_r, tables=True)
     eq = problem.equations(positions, rotations)
     closing = closing_lp(model, eq) if status == "converged" else None
     chain_forces = closing.strand_force_N if closing is not None and closing.optimal else forces
-    residual = float(np.abs(problem.missing(positions, rotations, chain_forces)).max() / scale)
+    residual = float(np.abs(problem.missing_of(eq, chain_forces)).max() / scale)
     if residual > 1e-6:
         chain_forces = forces
-        residual = float(np.abs(problem.missing(positions, rotations, forces)).max() / scale)
-    if closing is not None and closing.optimal:
-        result = ChainResult(result.upright, result.structural, result.known_reactions, closing, result.largest_load_N)
+        residual = float(np.abs(problem.missing_of(eq, forces)).max() / scale)
+    if closing is not None and closing.optimal:                  # the chain's pieces are those of ``eq``
+        result = ChainResult(problem.upright, eq.structural, eq.known, closing, scale)
+    else:                                                         # the slack LP's tables at the posture
+        result = model.run(steps_p, steps_r, tables=True)
     statistics = None
     if status == "converged":
         missing, jac, eq = missing_jacobian(problem, positions, rotations, chain_forces, ROTATION_ARM_MM)
