@@ -54,7 +54,7 @@ from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
 CORRECT_BELOW = 0.75       # actual / predicted decrease below which a step gets the second-order correction
 LARGEST_PENALTY = 1e12     # mu at most (per N)
-PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # stalled if that many accepted steps lower the merit by less than this
+PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -325,7 +325,9 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     while len(history) - start < iterations:
         residual = point.violation() / scale
         if len(merits) > PROGRESS_STEPS and merits[-PROGRESS_STEPS - 1] - merit <= PROGRESS_TOL * (1.0 + merit):
-            return (positions, rotations, forces, "stalled",
+            # the equations hold: chi-square settled far below its own spread (sqrt(2 dof) ~ 40); else stuck
+            status = "converged" if residual <= options.tol else "stalled"
+            return (positions, rotations, forces, status,
                     f"no progress: {PROGRESS_STEPS} accepted steps lowered the merit by under {PROGRESS_TOL:g} of it")
         if linear is None:
             elimination = eliminate(point.jacobian, fit.strands(point.eq), point.missing) \

@@ -182,3 +182,25 @@ def test_stationarity_does_not_depend_on_the_damping(model, subject):
     assert default.converged and damped.converged, damped.message
     assert len(damped.history) > 0
     assert abs(damped.statistics.chi2 - default.statistics.chi2) < 1e-3 * default.statistics.chi2
+
+
+@pytest.mark.parametrize("tol, status", [(1.0, "converged"), (1e-14, "stalled")])
+def test_no_progress_ends_converged_only_where_the_equations_hold(model, subject, monkeypatch, tol, status):
+    """A window of 2 accepted steps and a tolerance of the whole merit make the no-progress rule fire
+    at its first check, after 2 steps (decrease_tol 1e-300 keeps the first-order rule from ending
+    first): converged if the equations hold to ``tol`` there, stalled if not."""
+    import solve.reconcile as module
+    monkeypatch.setattr(module, "PROGRESS_STEPS", 2)
+    monkeypatch.setattr(module, "PROGRESS_TOL", 1.0)
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(1).normal(0.0, 0.1, landmarks.shape)
+    options = ReconcileOptions(tol=tol, decrease_tol=1e-300)
+    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1), options)
+    assert out.status == status
+    assert out.message.startswith("no progress: 2 accepted steps")
+    if status == "stalled":
+        assert len(out.history) == 2          # stalled ends the reconciliation there
+    else:
+        assert len(out.history) > 2           # converged goes on to the next round of the bars' rule
