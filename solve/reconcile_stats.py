@@ -79,11 +79,12 @@ def constraint_matrix(jacobian, strands, coupling, active_strands, active_rows, 
     return np.vstack([top, bottom, np.hstack([extra, np.zeros((len(extra), len(active_strands)))])])
 
 
-def posterior(constraint: np.ndarray, mapping: np.ndarray, weight: np.ndarray, n_pose: int):
-    """Covariance of z = (dx, dF) (n + a, n + a), rank of G Z, and not-identified directions."""
+def posterior(constraint: np.ndarray, mapping: np.ndarray, weight, n_pose: int):
+    """Covariance of z = (dx, dF) (n + a, n + a), rank of G Z, and not-identified directions
+    (``weight``: W, dense or sparse)."""
     basis = linalg.null_space(constraint, rcond=1e-11)
     seen = mapping @ basis[:n_pose]                               # G Z
-    normal = seen.T @ weight @ seen
+    normal = seen.T @ (weight @ seen)
     values, vectors = np.linalg.eigh(normal)
     keep = values > 1e-10 * max(values.max(initial=0.0), 1e-300)
     inverse = (vectors[:, keep] / values[keep]) @ vectors[:, keep].T
@@ -99,14 +100,14 @@ def reconciliation_statistics(fit, positions, rotations, forces, jacobian, stran
     active_strands, active_rows = active_sets(layout, forces)
     constraint = constraint_matrix(jacobian, strands, layout.coupling, active_strands, active_rows, extra_rows)
     mapping = fit.mapping(positions, rotations).toarray()
-    weight = fit.weight.toarray()
-    cov, rank, unidentified = posterior(constraint, mapping, weight, n)
+    cov, rank, unidentified = posterior(constraint, mapping, fit.weight, n)
     residual = fit.residual(positions, rotations)
-    chi2 = float(residual @ weight @ residual)
+    chi2 = float(residual @ (fit.weight @ residual))
     dof = int(len(residual) - rank)
     cov_x = cov[:n, :n]
-    cov_y = linalg.block_diag(*fit.covariance)
-    sd = np.sqrt(np.maximum(np.diag(cov_y - mapping @ cov_x @ mapping.T), 1e-300)).reshape(-1, 3)
+    measured_var = np.diagonal(fit.covariance, axis1=1, axis2=2).reshape(-1)     # diag of S
+    fitted_var = np.einsum("ij,ij->i", mapping @ cov_x, mapping)                 # diag of G Cov(dx) G'
+    sd = np.sqrt(np.maximum(measured_var - fitted_var, 1e-300)).reshape(-1, 3)
     normalised = -residual.reshape(-1, 3) / sd
     suspects = np.flatnonzero(np.abs(normalised).max(axis=1) > fit.options.gross_error_sd)
     units = np.concatenate([np.ones(3), np.full(3, 1.0 / rotation_arm_mm)])
