@@ -344,11 +344,12 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         if _raise_penalty(fit, qp, linear, damping):
             merit = point.merit(fit, positions, rotations, forces)
         small = abs(chi_drop) <= options.decrease_tol * (1.0 + merit)
+        confirming = None                         # the damping that looked stationary when the undamped step is tried
         if residual <= options.tol and small and damping > 0:
             # stationary at this damping: confirm without it (the decrease shrinks like 1 / damping)
             undamped, undamped_drop = _step(fit, point, linear, forces, 0.0)
             if undamped.optimal and abs(undamped_drop) > options.decrease_tol * (1.0 + merit):
-                qp, chi_drop, damping, small = undamped, undamped_drop, 0.0, False
+                qp, chi_drop, confirming, damping, small = undamped, undamped_drop, damping, 0.0, False
         if residual <= options.tol and small:
             return positions, rotations, forces, "converged", ""
         step, df = qp.dx, qp.df
@@ -374,8 +375,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
             return (positions, rotations, forces, "converged",        # a function-value stopping rule
                     f"stopped on round-off: the proposed step changes the merit by under {MERIT_NOISE:g} of it")
-        else:
-            damping = max(damping, 1e-6) * 10.0
+        else:                                     # (after a rejected undamped step: from the damping before it)
+            damping = max(damping, confirming or 0.0, 1e-6) * 10.0
             if damping > 1e14:
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
@@ -447,7 +448,9 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     first = model.run(*problem.path(positions, rotations), tables=False)
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
-    *final, pinned = _bar_rounds(fit, positions, rotations, first.deformed.strand_force_N, scale, history)
+    forces = first.deformed.strand_force_N          # the slack LP's; without them (LP failed) start from zero
+    forces = forces if np.isfinite(forces).all() else np.zeros(len(fit.strand_weight))
+    *final, pinned = _bar_rounds(fit, positions, rotations, forces, scale, history)
     out = _finish(fit, *final, scale, tuple(history), pinned)
     return replace(out, pinned_bars=int(pinned.sum()))
 

@@ -57,6 +57,8 @@ def nearest_kink(problem, positions, rotations, alternating: np.ndarray) -> np.n
     it would carry held on; the elongation is the poses' own, whatever the other bars do).  Pinning all
     alternating bars at once held up to 7 at 1 mm noise, some of them only alternating because their
     neighbours did, and the iteration could no longer reach zero force on all of them."""
+    if not alternating.any():
+        return alternating
     eq = problem.equations(positions, rotations, np.ones_like(alternating))
     force = np.where(alternating, np.abs(eq.structural.bar_force), np.inf)
     nearest = np.zeros_like(alternating)

@@ -36,7 +36,7 @@ LARGEST_CURVATURE = 1e10  # Hessian entries passed to HiGHS at most (its large_m
 RELATIVE_PROXIMAL = 1e-14  # prox at least this times the largest curvature (condition number at most ~1e14)
 QP_ITERATION_LIMIT = 20000  # HiGHS QP iterations per step at most (0.1 mm: median 280, largest 510 of 167 QPs)
 QP_TIME_LIMIT_S = 10.0      # and seconds (a backstop; at 1e-4 mm noise one QP ran into HiGHS's default 60 s)
-PIN_WEIGHT = 1e3          # a pinned bar's quadratic penalty over the largest curvature (step_program)
+PIN_WEIGHT = 1e5          # a pinned bar's quadratic penalty over the largest curvature (step_program)
 RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
 
 
@@ -95,10 +95,11 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
     weight : (3N, 3N) W, mm^-2; gram : (E, E) G' W G
     damping : lambda, per mm^2; coupling : (C (R, S), lower (R,), upper (R,))
     pinned : (values b (P,) N, derivative B (P, E)) or None: the linearised pinned-bar forces
-        ``b + B dx`` enter as the quadratic penalty ``rho |b + B dx|^2``, rho ``PIN_WEIGHT`` times the
-        largest curvature over the largest |B P| row squared (so they end below 1e-9 N where the
-        fit lets them).  As equations they made HiGHS's QP solver fail ("solve error") whenever a
-        pinned bar's row was degenerate at the start (its force already zero).
+        ``b + B dx`` enter as the quadratic penalties ``rho_k (b + B dx)_k^2``, rho_k ``PIN_WEIGHT``
+        times the largest curvature over |(B P)_k|^2 (with 1e3 over the largest row, two trials at
+        1 mm noise left pinned forces of 1e-6 N, above the equations' tolerance).  As equations they
+        made HiGHS's QP solver fail ("solve error") whenever a pinned bar's row was degenerate at the
+        start (its force already zero).
     force_proximal : prox, per N^2 (raised to ``RELATIVE_PROXIMAL`` of the largest curvature: with
         1e-4 mm landmark SDs the curvature reaches 1e16 times prox and HiGHS's QP solver fails)
     effort : (S,) the effort term's weights (zero: off)
@@ -114,9 +115,9 @@ def step_program(elimination: Elimination, forces, residual, mapping, weight, gr
     if pinned is not None and len(pinned[0]):
         values, derivative = pinned
         rows, target = derivative @ p, -values - derivative @ q          # pinned forces: rows dF - target
-        rho = PIN_WEIGHT * float(np.diag(hessian).max()) / max(float((rows ** 2).sum(axis=1).max()), 1e-300)
-        hessian += 2.0 * rho * rows.T @ rows
-        cost -= 2.0 * rho * rows.T @ target
+        rho = PIN_WEIGHT * float(np.diag(hessian).max()) / np.maximum((rows ** 2).sum(axis=1), 1e-300)  # per bar
+        hessian += 2.0 * rows.T @ (rho[:, None] * rows)
+        cost -= 2.0 * rows.T @ (rho * target)
     hessian = 0.5 * (hessian + hessian.T)
     c, lower, upper = coupling
     now = c @ forces

@@ -257,7 +257,7 @@ class HighsSolver:
 
     def __init__(self, warm_start: bool = True, time_limit_s: float = 60.0, drop_fixed: bool = False):
         self._highs = new_highs()
-        self._highs.setOptionValue("time_limit", float(time_limit_s))
+        self._time_limit_s = float(time_limit_s)
         self._warm_start = warm_start
         self._drop_fixed = drop_fixed
         self._basis = None
@@ -288,6 +288,9 @@ class HighsSolver:
                     and lp.hessian is None)
         if warm:
             h.setBasis(self._basis)
+        # HiGHS compares time_limit with the object's total run time, not this solve's (highspy 1.16):
+        # without the offset a long study's solver fails every LP once 60 s of solves have added up
+        h.setOptionValue("time_limit", h.getRunTime() + self._time_limit_s)
         h.run()
         solution = self._collect(lp, warm, shape_key)
         if lp.hessian is not None and solution.optimal:

@@ -77,3 +77,17 @@ def test_warm_start_reuses_the_basis():
     assert not first.warm and second.warm
     assert second.iterations <= first.iterations
     assert abs(second.objective - 28.75) < 1e-9
+
+
+def test_time_limit_is_per_solve_not_per_solver_lifetime():
+    """HiGHS compares its time_limit with the object's total run time; each solve gets the limit on top
+    of the time already used, so a solver reused for a long study keeps its full limit per solve."""
+    lp = LinearProgram(sp.csc_matrix([[3, 0], [3, 2], [0, 4]]), [-INF] * 3, [15, 17, 16], [0, 0], [INF, INF],
+                       [5, 3], maximise=True)
+    solver = HighsSolver(time_limit_s=5.0)
+    limits = []
+    for _ in range(3):
+        assert solver.solve(lp).optimal
+        limits.append(solver.highs.getOptionValue("time_limit")[1])
+        assert 5.0 <= limits[-1] <= solver.highs.getRunTime() + 5.0   # the run time before this solve + 5 s
+    assert limits[0] < limits[1] < limits[2]                            # moved on with the time used

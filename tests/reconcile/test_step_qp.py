@@ -6,7 +6,7 @@ import scipy.sparse as sp
 
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.lp.highs import HighsSolver
-from solve.reconcile import ReconcileOptions, _Fit, reconcile
+from solve.reconcile import ReconcileOptions, _Fit, _iterate, reconcile
 from solve.reconcile_qp import eliminate, equilibrium_multipliers, second_order_correction, solve_step, step_program
 from solve.wrench_derivative import missing_jacobian
 from tests.reconcile.conftest import isotropic, truth_poses
@@ -171,17 +171,22 @@ def test_a_model_highs_refuses_is_a_status():
 
 def test_stationarity_does_not_depend_on_the_damping(model, subject):
     """A large damping shrinks the predicted decrease like 1 / damping; the stopping test confirms
-    without it, so damping 1e6 ends at the default's optimum instead of where it starts."""
+    without it. Damping 1e6 ends at the default's optimum; damping 1e10, where the confirmation's
+    undamped steps are rejected, must not report the start (chi-square 864.96 against 818.42) as
+    converged: it ends at the optimum or not converged."""
     upright = truth_poses(subject, "consistent_small", 0)
     final = truth_poses(subject, "consistent_small", 1)
     landmarks = model.geometry(*final).landmark_position
     noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.1, landmarks.shape)
     cov = isotropic(len(landmarks), 0.1)
     default = reconcile(model, upright, final, noisy, cov)
-    damped = reconcile(model, upright, final, noisy, cov, ReconcileOptions(damping=1e6))
-    assert default.converged and damped.converged, damped.message
-    assert len(damped.history) > 0
-    assert abs(damped.statistics.chi2 - default.statistics.chi2) < 1e-3 * default.statistics.chi2
+    assert default.converged
+    for damping in (1e6, 1e10):
+        damped = reconcile(model, upright, final, noisy, cov, ReconcileOptions(damping=damping, max_iterations=200))
+        if damping == 1e6:
+            assert damped.converged, damped.message
+        if damped.converged:
+            assert abs(damped.statistics.chi2 - default.statistics.chi2) < 1e-3 * default.statistics.chi2
 
 
 @pytest.mark.parametrize("tol, status", [(1.0, "converged"), (1e-14, "stalled")])
@@ -204,3 +209,30 @@ def test_no_progress_ends_converged_only_where_the_equations_hold(model, subject
         assert len(out.history) == 2          # stalled ends the reconciliation there
     else:
         assert len(out.history) > 2           # converged goes on to the next round of the bars' rule
+
+
+def test_multipliers_solve_the_transposed_system():
+    """J' y = -grad_dx f, with a non-symmetric J (a plain solve with J would differ)."""
+    rng = np.random.default_rng(4)
+    jacobian = np.eye(6) * 3.0 + rng.normal(0.0, 1.0, (6, 6))
+    elimination = eliminate(jacobian, rng.normal(size=(6, 4)), rng.normal(size=6))
+    step, residual = rng.normal(size=6), rng.normal(size=9)
+    mapping, weight = rng.normal(size=(9, 6)), np.eye(9)
+    gram = mapping.T @ mapping
+    y = equilibrium_multipliers(elimination, step, residual, mapping, weight, gram, 0.5)
+    gradient = 2.0 * (gram @ step + 0.5 * step) - 2.0 * mapping.T @ residual
+    np.testing.assert_allclose(jacobian.T @ y, -gradient, rtol=1e-10, atol=1e-10)
+
+
+def test_penalty_is_raised_above_the_multipliers_at_small_sigma(model, subject):
+    """At 0.01 mm the equilibrium multipliers reach about 148 per N, above the default mu of 100."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    problem = ConsistencyProblem(model, 1, upright)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.01, landmarks.shape)
+    fit = _Fit(problem, noisy, isotropic(len(landmarks), 0.01), ReconcileOptions())
+    chain = model.run(*problem.path(*final), tables=False)
+    bars = problem.equations(*final).structural.bar_active
+    _iterate(fit, *final, chain.deformed.strand_force_N, chain.largest_load_N, [], bars, 50)
+    assert fit.penalty > 1.05 * ReconcileOptions().residual_penalty
