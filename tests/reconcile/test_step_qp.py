@@ -85,16 +85,21 @@ def test_singular_or_non_finite_derivative_is_refused():
     assert eliminate(broken, np.ones((6, 2)), np.zeros(6)) is None
 
 
+def _noisy_fit(model, subject, sigma_mm: float):
+    """The measurement model of the small truth's final landmarks with noise (seed 3), the truth's
+    final poses and the chain run on them."""
+    final = truth_poses(subject, "consistent_small", 1)
+    problem = ConsistencyProblem(model, 1, truth_poses(subject, "consistent_small", 0))
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(3).normal(0.0, sigma_mm, landmarks.shape)
+    fit = _Fit(problem, noisy, isotropic(len(landmarks), sigma_mm), ReconcileOptions())
+    return fit, final, model.run(*problem.path(*final), tables=False)
+
+
 @pytest.fixture(scope="module")
 def noisy_start(model, subject):
-    upright = truth_poses(subject, "consistent_small", 0)
-    final = truth_poses(subject, "consistent_small", 1)
-    problem = ConsistencyProblem(model, 1, upright)
-    landmarks = model.geometry(*final).landmark_position
-    noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.1, landmarks.shape)
-    fit = _Fit(problem, noisy, isotropic(len(landmarks), 0.1), ReconcileOptions())
-    forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N
-    return fit, final, forces
+    fit, final, chain = _noisy_fit(model, subject, 0.1)
+    return fit, final, chain.deformed.strand_force_N
 
 
 def test_elimination_solves_the_linearised_equilibrium(noisy_start):
@@ -226,13 +231,7 @@ def test_multipliers_solve_the_transposed_system():
 
 def test_penalty_is_raised_above_the_multipliers_at_small_sigma(model, subject):
     """At 0.01 mm the equilibrium multipliers reach about 148 per N, above the default mu of 100."""
-    upright = truth_poses(subject, "consistent_small", 0)
-    final = truth_poses(subject, "consistent_small", 1)
-    problem = ConsistencyProblem(model, 1, upright)
-    landmarks = model.geometry(*final).landmark_position
-    noisy = landmarks + np.random.default_rng(3).normal(0.0, 0.01, landmarks.shape)
-    fit = _Fit(problem, noisy, isotropic(len(landmarks), 0.01), ReconcileOptions())
-    chain = model.run(*problem.path(*final), tables=False)
-    bars = problem.equations(*final).structural.bar_active
+    fit, final, chain = _noisy_fit(model, subject, 0.01)
+    bars = fit.problem.equations(*final).structural.bar_active
     _iterate(fit, *final, chain.deformed.strand_force_N, chain.largest_load_N, [], bars, 50)
     assert fit.penalty > 1.05 * ReconcileOptions().residual_penalty
