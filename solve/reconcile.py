@@ -298,6 +298,11 @@ def _step(fit: _Fit, point: _Point, linear, forces, damping: float):
     return qp, model_decrease(qp.dx, qp.df, r0, mapping, fit.weight, damping, options, fit.strand_weight)
 
 
+def _small(fit: _Fit, chi_drop: float, merit: float) -> bool:
+    """A predicted decrease below ``decrease_tol`` of the merit (first-order stationarity)."""
+    return abs(chi_drop) <= fit.options.decrease_tol * (1.0 + merit)
+
+
 def _raise_penalty(fit: _Fit, qp, linear, damping: float) -> bool:
     """Raise mu above 1.1 times the largest equilibrium multiplier of this step (exactness of the l1
     merit; 148 per N at 0.01 mm against the default 100); True if it changed."""
@@ -330,10 +335,10 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             return (positions, rotations, forces, status,
                     f"no progress: {PROGRESS_STEPS} accepted steps lowered the merit by under {PROGRESS_TOL:g} of it")
         if linear is None:
-            elimination = eliminate(point.jacobian, fit.strands(point.eq), point.missing) \
-                if np.isfinite(point.missing).all() else None
+            elimination = eliminate(point.jacobian, fit.strands(point.eq), point.missing)
             if elimination is None:
-                return positions, rotations, forces, "stalled", "the derivative of the missing wrench is singular"
+                message = "the missing wrench or its derivative is singular or not finite"
+                return positions, rotations, forces, "stalled", message
             linear = (*fit.linear(positions, rotations), elimination)
         qp, chi_drop = _step(fit, point, linear, forces, damping)
         if not qp.optimal:
@@ -343,15 +348,13 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             continue
         if _raise_penalty(fit, qp, linear, damping):
             merit = point.merit(fit, positions, rotations, forces)
-        small = abs(chi_drop) <= options.decrease_tol * (1.0 + merit)
         confirming = None                         # the damping that looked stationary when the undamped step is tried
-        if residual <= options.tol and small and damping > 0:
+        if residual <= options.tol and _small(fit, chi_drop, merit):
             # stationary at this damping: confirm without it (the decrease shrinks like 1 / damping)
-            undamped, undamped_drop = _step(fit, point, linear, forces, 0.0)
-            if undamped.optimal and abs(undamped_drop) > options.decrease_tol * (1.0 + merit):
-                qp, chi_drop, confirming, damping, small = undamped, undamped_drop, damping, 0.0, False
-        if residual <= options.tol and small:
-            return positions, rotations, forces, "converged", ""
+            undamped, undamped_drop = _step(fit, point, linear, forces, 0.0) if damping > 0 else (qp, chi_drop)
+            if not (undamped.optimal and not _small(fit, undamped_drop, merit)):
+                return positions, rotations, forces, "converged", ""
+            qp, chi_drop, confirming, damping = undamped, undamped_drop, damping, 0.0
         step, df = qp.dx, qp.df
         new_forces = np.maximum(forces + df, 0.0)
         pins_after = np.abs(point.pinned[0] + point.pinned[1] @ step).sum() if point.pinned is not None else 0.0

@@ -64,7 +64,8 @@ class QPStep(NamedTuple):
 
 
 def eliminate(jacobian: np.ndarray, strands: np.ndarray, missing: np.ndarray) -> Elimination | None:
-    """Solve the linearised equilibrium ``J dx - A dF = -missing`` for dx; None if J is singular.
+    """Solve the linearised equilibrium ``J dx - A dF = -missing`` for dx; None if J is singular or
+    J or the missing wrench is not finite.
 
     Parameters
     ----------
@@ -72,7 +73,7 @@ def eliminate(jacobian: np.ndarray, strands: np.ndarray, missing: np.ndarray) ->
     strands : (E, S) the strands' wrench per N on the free bodies
     missing : (E,) missing wrench, N and N mm
     """
-    if not np.isfinite(jacobian).all():
+    if not (np.isfinite(jacobian).all() and np.isfinite(missing).all()):
         return None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", linalg.LinAlgWarning)     # a zero pivot is checked below
@@ -149,23 +150,19 @@ def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearPro
 
     An objective whose curvature exceeds ``LARGEST_CURVATURE`` is divided down to it (the same
     minimiser; with the damping near its 1e14 limit HiGHS refuses values above 1e15, and its
-    absolute tolerances forbid scaling the usual 1e4-1e8 down further).  With prox = 1e-6 the Hessian's condition
-    number is about 1e6 or more, and at a degenerate vertex (bounds reached with zero multipliers)
-    HiGHS's QP solver can report such a convex QP "unbounded"; it is then solved once more with prox
-    raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
+    absolute tolerances forbid scaling the usual 1e4-1e8 down further).  With prox = 1e-6 the
+    Hessian's condition number is about 1e6 or more, and at a degenerate vertex (bounds reached with
+    zero multipliers) HiGHS's QP solver can report such a convex QP "unbounded"; it is then solved
+    once more with prox raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
     """
     solution = _solve(solver, program, 0.0)
     if not solution.optimal and solution.status != "infeasible":
         solution = _solve(solver, program, 2.0 * RETRY_PROXIMAL)
-    n_strands = elimination.P.shape[1]
-    if not solution.optimal or not np.isfinite(solution.x).all():
-        status = solution.status if not solution.optimal else "non-finite"
-        return QPStep(status, np.full(len(elimination.q), np.nan), np.full(n_strands, np.nan))
-    df = solution.x[:n_strands]
-    dx = elimination.P @ df + elimination.q
-    if not np.isfinite(dx).all():
-        return QPStep("non-finite", dx, df)
-    return QPStep("optimal", dx, df)
+    if not solution.optimal:
+        return QPStep(solution.status, np.full(len(elimination.q), np.nan), np.full(program.shape[1], np.nan))
+    dx = elimination.P @ solution.x + elimination.q
+    finite = np.isfinite(dx).all() and np.isfinite(solution.x).all()
+    return QPStep("optimal" if finite else "non-finite", dx, solution.x)
 
 
 def _solve(solver: HighsSolver, program: LinearProgram, extra_curvature: float):
