@@ -4,11 +4,13 @@ Each trial: the truth's final landmarks + isotropic Gaussian noise (SD ``sigma``
 SeedSequence), optionally one landmark misread by ``misread`` mm along X; reconciled from the
 truth's poses.  Prints the fraction of converged trials, of p < 0.05 (global test), of trials with
 a suspect landmark (and whether it is the misread one), and for every muscle group the mean
-posterior SE against the Monte Carlo SD of the reconciled group force (ratio).
+posterior SE (linearised, and with ``--se-samples`` sampled: solve.reconcile_sampling) against the
+Monte Carlo SD of the reconciled group force (ratio).
 
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 20 --misread 2 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --margin-N 0.1   # a truth inside
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20   # sampled SEs too
 """
 
 import argparse
@@ -67,7 +69,7 @@ def interior_truth(model, problem, final, margin_N: float):
 
 
 def trial(args):
-    seed, sigma, misread, max_iterations, margin_N = args
+    seed, sigma, misread, max_iterations, margin_N, se_samples = args
     if _STATE.get("margin_N") != margin_N:
         _setup(margin_N)
     s = _STATE
@@ -75,7 +77,7 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
-    options = ReconcileOptions(max_iterations=max_iterations)
+    options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=seed)
     out = reconcile(s["model"], s["upright"], s["final"], measured, cov, options)
     st = out.statistics
     if st is None:
@@ -83,7 +85,7 @@ def trial(args):
     names = np.asarray(s["model"].lp.layout.landmark_names)[out.landmarks]
     return {"converged": True, "steps": len(out.history), "p": st.p_value, "chi2": st.chi2, "dof": st.dof,
             "suspects": list(names[st.suspects]), "groups": st.group_force_N, "se": st.group_se_N,
-            "names": st.group_names}
+            "se_sampled": st.group_se_sampled_N, "se_converged": st.se_converged, "names": st.group_names}
 
 
 def binomial_interval(k: int, n: int) -> tuple[float, float]:
@@ -133,6 +135,10 @@ def report(rows, args, elapsed):
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
     truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
+    sampled = np.array([r["se_sampled"] for r in ok]) if args.se_samples else None
+    if sampled is not None:
+        used = [r["se_converged"] for r in ok]
+        print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")
     n = len(ok)
     for j, name in enumerate(ok[0]["names"]):
         if groups[:, j].max() <= 0 and truth[name] <= 0:
@@ -140,10 +146,15 @@ def report(rows, args, elapsed):
         spread = groups[:, j].std(ddof=1) if n > 1 else np.nan
         band = np.sqrt((n - 1) / chi2_distribution.ppf([0.975, 0.025], n - 1)) * spread
         mean_se = se[:, j].mean()
-        print(f"  {name:<22} truth {truth[name]:7.1f} N, mean {groups[:, j].mean():7.1f} N "
-              f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:6.2f} N "
-              f"(95 % {band[0]:.2f}-{band[1]:.2f}), mean posterior SE {mean_se:6.2f} N, "
-              f"SE / SD {mean_se / spread if spread > 0 else np.nan:.2f}")
+        line = (f"  {name:<22} truth {truth[name]:7.1f} N, mean {groups[:, j].mean():7.1f} N "
+                f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:6.2f} N "
+                f"(95 % {band[0]:.2f}-{band[1]:.2f}), mean linearised SE {mean_se:6.2f} N, "
+                f"SE / SD {mean_se / spread if spread > 0 else np.nan:.2f}")
+        if sampled is not None:
+            mean_sampled = np.nanmean(sampled[:, j])
+            line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
+                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f}")
+        print(line)
 
 
 def main():
@@ -155,11 +166,13 @@ def main():
     parser.add_argument("--max-iterations", dest="max_iterations", type=int, default=ReconcileOptions().max_iterations)
     parser.add_argument("--margin-N", dest="margin_N", type=float, default=0.0,
                         help="truth inside the feasible postures: balanced by the LP forces + this on every strand")
+    parser.add_argument("--se-samples", dest="se_samples", type=int, default=0,
+                        help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
     args = parser.parse_args()
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N) for s in seeds]
+        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples) for s in seeds]
         rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
 

@@ -48,6 +48,7 @@ from solve.reconcile_qp import (
     step_program,
     step_solver,
 )
+from solve.reconcile_sampling import measurement_draws, sampled_spread
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -77,6 +78,8 @@ class ReconcileOptions:
     derivative : 'semi_analytic' (solve.wrench_derivative) or 'finite_difference' (one chain
         evaluation per pose component: the baseline of benchmarks/bench_reconcile.py)
     gross_error_sd : a landmark component whose normalised adjustment exceeds this is suspect
+    se_samples : perturbed-data reconciliations for the group forces' SEs (0: the linearised SEs
+        only; :mod:`solve.reconcile_sampling`); se_seed : their random seed
     """
 
     n_steps: int = 1
@@ -90,6 +93,8 @@ class ReconcileOptions:
     force_proximal: float = 1e-6
     gross_error_sd: float = 4.0
     derivative: str = "semi_analytic"
+    se_samples: int = 0
+    se_seed: int = 0
 
     def __post_init__(self):
         if self.derivative not in DERIVATIVES:
@@ -98,6 +103,8 @@ class ReconcileOptions:
             raise ValueError(f"n_steps: expected a whole number >= 1, found {self.n_steps!r}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ValueError(f"max_iterations: expected a whole number >= 1, found {self.max_iterations!r}")
+        if int(self.se_samples) != self.se_samples or self.se_samples < 0:
+            raise ValueError(f"se_samples: expected a whole number >= 0, found {self.se_samples!r}")
         for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
@@ -454,8 +461,27 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     forces = first.deformed.strand_force_N          # the slack LP's; without them (LP failed) start from zero
     forces = forces if np.isfinite(forces).all() else np.zeros(len(fit.strand_weight))
     *final, pinned = _bar_rounds(fit, positions, rotations, forces, scale, history)
-    out = _finish(fit, *final, scale, tuple(history), pinned)
-    return replace(out, pinned_bars=int(pinned.sum()))
+    out = replace(_finish(fit, *final, scale, tuple(history), pinned), pinned_bars=int(pinned.sum()))
+    if options.se_samples and out.statistics is not None:
+        out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options))
+    return out
+
+
+def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,
+                        options: ReconcileOptions) -> Statistics:
+    """``rec.statistics`` with the group SEs over ``options.se_samples`` reconciliations of the measured
+    landmarks plus draws from their covariance, each started from the reconciled posture."""
+    single = replace(options, se_samples=0)
+    start = (rec.positions[-1], rec.rotations[-1])
+
+    def group_forces_of(landmarks):
+        again = reconcile(model, upright, start, landmarks, covariance, single)
+        return again.statistics.group_force_N if again.statistics is not None else None
+
+    draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
+    spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names))
+    return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
+                   se_converged=spread.converged)
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

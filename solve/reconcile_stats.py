@@ -39,6 +39,8 @@ class Statistics:
     pose_covariance : (C, 6, 6) of each free body's final pose (mm^2; rotation rad^2, world tangent)
     group_names : (G,) muscle groups; group_force_N, group_se_N : (G,) total force and its SD (N)
     unidentified : posture/force directions the landmarks do not determine (0 when all are)
+    group_se_sampled_N : (G,) SD of the group forces over perturbed-data reconciliations
+        (:mod:`solve.reconcile_sampling`), None when not sampled; se_draws, se_converged : its draws
     """
 
     chi2: float
@@ -54,6 +56,20 @@ class Statistics:
     group_force_N: np.ndarray
     group_se_N: np.ndarray
     unidentified: int
+    group_se_sampled_N: np.ndarray | None = None
+    se_draws: int = 0
+    se_converged: int = 0
+
+    @property
+    def group_se_best_N(self) -> np.ndarray:
+        """(G,) the sampled SEs where there are (calibrated, docs/reconcile.md), else the linearised."""
+        return self.group_se_N if self.group_se_sampled_N is None else self.group_se_sampled_N
+
+    @property
+    def se_method(self) -> str:
+        if self.group_se_sampled_N is None:
+            return "linearised at the solution's active set"
+        return f"perturbed-data reconciliations ({self.se_converged} of {self.se_draws} converged)"
 
 
 def active_sets(layout, forces: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:

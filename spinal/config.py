@@ -71,6 +71,8 @@ class ReconcileConfig:
     max_iterations: int = 1000                  # SQP steps at most
     bar_rounds: int = 20                        # rounds of "bars held, then the tension-only rule" at most
     tol: float = 1e-8                           # largest missing wrench at the end, of the largest load
+    se_samples: int = 20                        # perturbed-data reconciliations for the group-force SEs (0: linearised)
+    se_seed: int = 0                            # their random seed
 
 
 @dataclass(frozen=True)
@@ -92,12 +94,14 @@ PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), (
 POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight"), ("reconcile", "gross_error_sd"),
             ("reconcile", "max_iterations"), ("reconcile", "bar_rounds"), ("reconcile", "tol"),
             ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
-NON_NEGATIVE = {("loads", "dead_load_N")}
+NON_NEGATIVE = {("loads", "dead_load_N"), ("reconcile", "se_samples"), ("reconcile", "se_seed")}
 MAX_STEPS = bounds.MAX_STEPS
+MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations at most (about 1 s each at film accuracy)
 # largest plausible value of a number key (docs/reliability.md)
 MAXIMUM = {("geometry", "steps"): MAX_STEPS, ("loads", "dead_load_N"): bounds.FORCE_N,
            ("lp", "reaction_weight"): bounds.OBJECTIVE_WEIGHT, ("lp", "moment_weight_upright"): bounds.OBJECTIVE_WEIGHT,
-           ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT}
+           ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT,
+           ("reconcile", "se_samples"): MAX_SE_SAMPLES}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 

@@ -68,13 +68,23 @@ def group_forces(layout, forces: np.ndarray) -> dict[str, float]:
 
 
 def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | None) -> pd.DataFrame:
-    """Per muscle group: reconciled total force and its SE, and the slack LP's total at the measured posture."""
+    """Per muscle group: reconciled total force and its SE, and the slack LP's total at the measured posture.
+
+    ``reconciled_se_N`` is the sampled SE where the reconciliation sampled one (``se_samples`` > 0),
+    else the linearised; both are also given on their own (NaN where not computed).
+    """
     layout = model.lp.layout
     recon = group_forces(layout, rec.strand_force_N)
     stats = rec.statistics
-    se = dict(zip(stats.group_names, stats.group_se_N)) if stats is not None else {}
+
+    def column(values):
+        found = dict(zip(stats.group_names, values)) if stats is not None and values is not None else {}
+        return [float(found.get(g, np.nan)) for g in recon]
+
     frame = pd.DataFrame({"group": list(recon), "reconciled_force_N": list(recon.values()),
-                          "reconciled_se_N": [float(se.get(g, np.nan)) for g in recon]})
+                          "reconciled_se_N": column(stats.group_se_best_N if stats is not None else None),
+                          "reconciled_se_linearised_N": column(stats.group_se_N if stats is not None else None),
+                          "reconciled_se_sampled_N": column(stats.group_se_sampled_N if stats is not None else None)})
     if slack is not None:
         frame["slack_lp_force_N"] = list(group_forces(layout, slack.deformed.strand_force_N).values())
     return frame
@@ -94,7 +104,7 @@ def summary_numbers(model: CompleteModel, rec: Reconciliation, slack: ChainResul
         numbers |= {"chi2": stats.chi2, "dof": stats.dof, "dof_reason": stats.dof_reason, "p_value": stats.p_value,
                     "gross_error_sd": model_threshold(rec), "suspects": adj.loc[adj["suspect"], "landmark"].tolist(),
                     "largest_normalised_sd": float(np.abs(stats.normalised).max()) if len(stats.normalised) else 0.0,
-                    "not_identified_directions": stats.unidentified}
+                    "not_identified_directions": stats.unidentified, "se_method": stats.se_method}
     return numbers
 
 
@@ -112,6 +122,8 @@ def summary_lines(numbers: dict) -> list[str]:
                      f"largest adjustment {max(numbers['largest_adjustments_mm'].values(), default=0):.4f} mm, "
                      f"largest normalised {numbers['largest_normalised_sd']:.2f} SD; suspects: "
                      f"{', '.join(numbers['suspects']) or 'none'}")
+    if "se_method" in numbers:
+        lines.append(f"reconcile: group-force SEs from {numbers['se_method']}")
     for g in numbers["groups"]:
         if g["reconciled_force_N"] > 0 or g.get("slack_lp_force_N", 0) > 0:
             slack = f" (slack LP {g['slack_lp_force_N']:.1f} N)" if "slack_lp_force_N" in g else ""
@@ -159,7 +171,7 @@ def final_readings(path, subject, label: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, config=None, gross_error_sd=None,
-                    max_iterations=None) -> dict:
+                    max_iterations=None, se_samples=None) -> dict:
     """``spinal reconcile``: read, reconcile, write ``out`` atomically; returns the summary numbers."""
     from solve.chain import ChainSettings
     from spinal.config import chain_settings, load_config
@@ -169,7 +181,8 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     subject = load_subject(subject_dir)
     run_config = load_config(config) if config else None
     settings = chain_settings(run_config) if run_config else ChainSettings()
-    options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations)
+    options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
+                                se_samples)
     positions, rotations = nodes_poses(nodes_dir, subject.bodies)
     measured, covariance = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
@@ -181,14 +194,13 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     return numbers
 
 
-def reconcile_options(section, gross_error_sd=None, max_iterations=None) -> ReconcileOptions:
-    """ReconcileOptions from a [reconcile] section (or defaults) and command-line overrides."""
-    values = {}
-    if section is not None:
-        values = {"gross_error_sd": section.gross_error_sd, "max_iterations": section.max_iterations,
-                  "bar_rounds": section.bar_rounds, "tol": section.tol}
-    if gross_error_sd is not None:
-        values["gross_error_sd"] = gross_error_sd
-    if max_iterations is not None:
-        values["max_iterations"] = max_iterations
-    return ReconcileOptions(**values)
+def reconcile_options(section, gross_error_sd=None, max_iterations=None, se_samples=None) -> ReconcileOptions:
+    """ReconcileOptions from a [reconcile] section (None: its defaults) and command-line overrides (None: not given)."""
+    from spinal.config import ReconcileConfig
+
+    section = ReconcileConfig() if section is None else section
+    values = {"gross_error_sd": section.gross_error_sd, "max_iterations": section.max_iterations,
+              "bar_rounds": section.bar_rounds, "tol": section.tol, "se_samples": section.se_samples,
+              "se_seed": section.se_seed}
+    given = {"gross_error_sd": gross_error_sd, "max_iterations": max_iterations, "se_samples": se_samples}
+    return ReconcileOptions(**values | {k: v for k, v in given.items() if v is not None})

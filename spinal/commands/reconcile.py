@@ -27,6 +27,10 @@ def register(subparsers) -> None:
                         help="normalised adjustment beyond which a landmark is suspect. Default: 4 (or [reconcile])")
     parser.add_argument("--max-iterations", type=int, default=None, metavar="N",
                         help="SQP steps at most. Default: 1000 (or [reconcile])")
+    parser.add_argument("--se-samples", type=int, default=None, metavar="N",
+                        help="reconciliations of the measured landmarks plus draws from their covariance for the "
+                             "group-force SEs; 0: linearised SEs only (about 20 times faster). "
+                             "Default: 20 (or [reconcile])")
     add_out(parser, "OUT_DIR", "output folder (required); replaced only when everything succeeded")
     parser.set_defaults(func=run)
 
@@ -36,7 +40,8 @@ def run(args) -> int:
     from spinal.reconciliation import reconcile_stage
 
     numbers = reconcile_stage(args.nodes, args.landmarks, args.subject, args.final, args.out, config=args.config,
-                              gross_error_sd=args.gross_error_sd, max_iterations=args.max_iterations)
+                              gross_error_sd=args.gross_error_sd, max_iterations=args.max_iterations,
+                              se_samples=args.se_samples)
     from spinal.reconciliation import summary_lines
 
     for line in summary_lines(numbers):

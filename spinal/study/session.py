@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from solve.reconcile import ReconcileOptions
@@ -39,7 +39,10 @@ class Reconcile:
         """The reconciliation's options ([reconcile] of the run configuration, or defaults), None when off."""
         if not self.enabled:
             return None
-        return reconcile_options(config.reconcile, self.gross_error_sd, self.max_iterations)
+        options = reconcile_options(config.reconcile, self.gross_error_sd, self.max_iterations)
+        # the study measures the spread over its own trials; sampling each trial's SEs would cost
+        # se_samples more reconciliations per trial, so its SE columns are the linearised ones
+        return replace(options, se_samples=0)
 
 
 def run_study(config_path: str | Path, out: Path, sigmas_mm, trials: int, *, noise_on: str = "landmarks",

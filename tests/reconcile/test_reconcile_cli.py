@@ -27,7 +27,8 @@ def exact(tmp_path_factory):
 def test_reconcile_returns_the_truth(exact, capsys):
     out = exact / "reconciled"
     code = main(["reconcile", str(exact / "nodes"), str(exact / "landmarks.csv"), "--subject", str(SAMPLE),
-                 "--final", "small.1", "--config", str(SAMPLE / "consistent" / "run_small.toml"), "-o", str(out)])
+                 "--final", "small.1", "--config", str(SAMPLE / "consistent" / "run_small.toml"), "--se-samples", "0",
+                 "-o", str(out)])
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "converged"
@@ -38,6 +39,10 @@ def test_reconcile_returns_the_truth(exact, capsys):
     assert residuals["slack"].abs().max() < 1e-6
     groups = pd.read_csv(out / "groups.csv")
     assert {"reconciled_force_N", "reconciled_se_N", "slack_lp_force_N"} <= set(groups.columns)
+    # --se-samples 0: the linearised SEs only
+    assert groups["reconciled_se_sampled_N"].isna().all()
+    assert groups["reconciled_se_N"].equals(groups["reconciled_se_linearised_N"])
+    assert "linearised" in summary["se_method"]
     assert "chi2" in capsys.readouterr().out
 
 
@@ -60,7 +65,7 @@ def small_config_text() -> str:
 def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     """`spinal run` with [reconcile] enabled on the film readings of the small truth: it converges, the
     equilibrium holds without slack, and summary.json carries the test and the group forces."""
-    (tmp_path / "run.toml").write_text(small_config_text() + "\n[reconcile]\nenabled = true\n")
+    (tmp_path / "run.toml").write_text(small_config_text() + "\n[reconcile]\nenabled = true\nse_samples = 3\n")
     assert main(["run", str(tmp_path / "run.toml"), "-o", str(tmp_path / "out")]) == 0
     out = tmp_path / "out"
     assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
@@ -69,8 +74,13 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
     residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
     assert residuals["slack"].abs().max() < 1e-6
+    groups = pd.read_csv(out / "reconciled" / "groups.csv").set_index("group")
+    assert groups.loc["multifidus", "reconciled_se_sampled_N"] > 0                  # 3 perturbed reconciliations
+    assert groups.loc["multifidus", "reconciled_se_N"] == groups.loc["multifidus", "reconciled_se_sampled_N"]
+    assert groups.loc["multifidus", "reconciled_se_linearised_N"] > 0
+    assert "3 of 3 converged" in block["se_method"]
     printed = capsys.readouterr().out
-    assert "reconcile: converged" in printed and "chi2" in printed
+    assert "reconcile: converged" in printed and "chi2" in printed and "3 of 3 converged" in printed
 
 
 def test_config_section_is_validated(tmp_path):
@@ -87,3 +97,9 @@ def test_config_section_is_validated(tmp_path):
     (tmp_path / "bad2.toml").write_text(text + "\n[reconcile]\nmax_iterations = 0\n")
     with pytest.raises(InputError, match="reconcile.max_iterations"):
         load_config(tmp_path / "bad2.toml")
+    assert config.reconcile.se_samples == 20 and config.reconcile.se_seed == 0         # the defaults
+    for value, problem in (("-1", "out of range"), ("2.5", "wrong type"), ("20000", "out of range"),
+                           ("true", "wrong type")):
+        (tmp_path / "bad3.toml").write_text(text + f"\n[reconcile]\nse_samples = {value}\n")
+        with pytest.raises(InputError, match=f"reconcile.se_samples.*{problem}|{problem}.*reconcile.se_samples"):
+            load_config(tmp_path / "bad3.toml")

@@ -53,6 +53,8 @@ def test_options_come_from_the_reconcile_section_with_the_command_line_over_it()
     config = load_config(CONFIG)
     assert Reconcile(False).options(config) is None
     assert Reconcile(True).options(config) == ReconcileOptions()          # the sample's section holds the defaults
+    # its se_samples = 20 is not used: a study measures the spread over its trials (linearised SE columns)
+    assert config.reconcile.se_samples == 20 and Reconcile(True).options(config).se_samples == 0
     edited = replace(config, reconcile=ReconcileConfig(gross_error_sd=3.0, max_iterations=7, bar_rounds=2, tol=1e-7))
     assert Reconcile(True).options(edited) == ReconcileOptions(gross_error_sd=3.0, max_iterations=7, bar_rounds=2,
                                                                tol=1e-7)

@@ -1,0 +1,86 @@
+"""Standard errors of the reconciled group forces from perturbed-data reconciliations.
+
+Why not the linearisation alone (:mod:`solve.reconcile_stats`): with F >= 0 the reconciled posture
+is, locally, the projection of the measurements onto a polyhedral cone of feasible postures, and
+the group forces are a piecewise-linear function of it. The linearised posterior fixes the active
+set of one trial as if it held for every noise; Monte Carlo shows it overstates the spread of the
+group forces by 28-190 % (docs/reconcile.md), because the faces near zero force truncate the
+spread.
+
+Method: randomised maximum likelihood (Oliver, He & Reynolds 1996; Kitanidis 1995): draw
+``e_b ~ N(0, S)`` from the landmarks' own covariances, reconcile ``y + e_b`` (the *measured*
+landmarks, not the reconciled ones), and take the SD of each group force over the draws. For
+linear equations without active bounds this is the linearised posterior exactly (the projection
+P of ``y + e`` spreads as ``P S P'``); with the bounds each draw meets the same cone the data met.
+A parametric bootstrap around the reconciled landmarks instead starts every draw from a posture
+already pushed into a larger face and overstated the spread by 10-84 % (docs/reconcile.md).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+MIN_SAMPLES = 2          # converged draws needed for an SD
+
+
+@dataclass(frozen=True)
+class SampledSpread:
+    """Spread of the group forces over perturbed-data reconciliations.
+
+    se_N : (G,) SD of each group force over the converged draws (N; NaN with fewer than 2)
+    forces_N : (B', G) group forces of the converged draws
+    draws : draws tried; converged : draws whose reconciliation converged
+    """
+
+    se_N: np.ndarray
+    forces_N: np.ndarray
+    draws: int
+    converged: int
+
+
+def measurement_draws(covariance: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian draws with each landmark's own 3x3 covariance.
+
+    Parameters
+    ----------
+    covariance : (N, 3, 3) mm^2; rows that are not finite (unmeasured landmarks) give zero draws
+    samples : number of draws B
+    rng : the generator (seeded by the caller, so that a reconciliation repeats)
+
+    Returns
+    -------
+    (B, N, 3) ndarray, mm
+    """
+    covariance = np.asarray(covariance, float)
+    if covariance.ndim != 3 or covariance.shape[1:] != (3, 3):
+        raise ValueError(f"covariance: expected (N, 3, 3), found {covariance.shape}")
+    if int(samples) != samples or samples < 0:
+        raise ValueError(f"samples: expected a whole number >= 0, found {samples!r}")
+    finite = np.isfinite(covariance).all(axis=(1, 2))
+    sym = np.where(finite[:, None, None], 0.5 * (covariance + covariance.transpose(0, 2, 1)), 0.0)
+    values, vectors = np.linalg.eigh(sym)
+    root = vectors * np.sqrt(np.maximum(values, 0.0))[:, None, :]        # root @ root' = covariance
+    unit = rng.standard_normal((int(samples), len(covariance), 3))
+    return np.einsum("nij,bnj->bni", root, unit)
+
+
+def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], measured: np.ndarray,
+                   draws: np.ndarray, n_groups: int) -> SampledSpread:
+    """SD of the group forces over the reconciliations of ``measured + draw``.
+
+    group_forces_of : reconciles one set of landmarks (N, 3) mm; returns the (G,) group forces (N),
+        or None when that reconciliation did not converge
+    measured : (N, 3) mm, the measured landmarks (NaN rows stay NaN)
+    draws : (B, N, 3) mm, from :func:`measurement_draws`
+    n_groups : G
+    """
+    measured = np.asarray(measured, float)
+    if draws.shape[1:] != measured.shape:
+        raise ValueError(f"draws: expected (B, {measured.shape[0]}, 3), found {draws.shape}")
+    found = [group_forces_of(measured + draw) for draw in draws]
+    stacked = np.array([f for f in found if f is not None], float).reshape(-1, n_groups)
+    se = stacked.std(axis=0, ddof=1) if len(stacked) >= MIN_SAMPLES else np.full(n_groups, np.nan)
+    return SampledSpread(se, stacked, len(draws), len(stacked))

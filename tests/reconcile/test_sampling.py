@@ -1,0 +1,119 @@
+"""Group-force SEs from perturbed-data reconciliations (solve/reconcile_sampling.py)."""
+
+import numpy as np
+import pytest
+
+import solve.reconcile as reconcile_module
+from solve.reconcile import ReconcileOptions, reconcile
+from solve.reconcile_sampling import measurement_draws, sampled_spread
+from tests.reconcile.conftest import isotropic, truth_poses
+
+
+def test_draws_have_each_landmarks_own_covariance():
+    cov = np.array([[[4.0, 1.2, 0.0], [1.2, 1.0, -0.3], [0.0, -0.3, 0.25]], np.eye(3) * 0.01])
+    draws = measurement_draws(cov, 40000, np.random.default_rng(0))
+    assert draws.shape == (40000, 2, 3)
+    for k in range(2):
+        sample = np.cov(draws[:, k, :].T)
+        # 40000 draws: the sample covariance is within about 1 % (SE sqrt(2 / n)) of each entry's scale
+        scale = np.sqrt(np.outer(np.diag(cov[k]), np.diag(cov[k])))
+        assert np.abs(sample - cov[k]).max() < 0.04 * scale.max()
+    assert abs(np.corrcoef(draws[:, 0, 0], draws[:, 1, 0])[0, 1]) < 0.03      # landmarks independent
+
+
+def test_unmeasured_and_singular_covariances_give_finite_draws():
+    cov = np.stack([np.full((3, 3), np.nan), np.diag([1.0, 0.0, 0.0]), np.diag([1.0, -1e-18, 2.0])])
+    draws = measurement_draws(cov, 100, np.random.default_rng(1))
+    assert np.isfinite(draws).all()
+    assert np.all(draws[:, 0] == 0.0) and np.all(draws[:, 1, 1:] == 0.0)
+    with pytest.raises(ValueError, match="covariance: expected"):
+        measurement_draws(np.eye(3), 3, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="samples"):
+        measurement_draws(cov, -1, np.random.default_rng(0))
+
+
+def test_spread_counts_failed_draws_and_needs_two():
+    measured = np.zeros((1, 3))
+    draws = np.arange(12.0).reshape(4, 1, 3)
+    calls = []
+
+    def forces(y):
+        calls.append(y.copy())
+        return None if y[0, 0] == 4.0 else np.array([y.sum(), 0.0])
+
+    spread = sampled_spread(forces, measured + 1.0, draws, 2)
+    assert spread.draws == 4 and spread.converged == 3 and spread.forces_N.shape == (3, 2)
+    assert np.allclose(calls[1], 1.0 + draws[1])                             # measured + draw
+    assert np.isclose(spread.se_N[0], np.std([6.0, 24.0, 33.0], ddof=1)) and spread.se_N[1] == 0.0   # draw 1 failed
+    none = sampled_spread(lambda y: None, measured, draws, 2)
+    assert none.converged == 0 and np.isnan(none.se_N).all() and none.se_N.shape == (2,)
+
+
+def test_linear_projection_reproduces_the_linearised_posterior():
+    """Without active bounds the perturbed-data spread is the posterior P S P' exactly."""
+    rng = np.random.default_rng(2)
+    basis = np.linalg.qr(rng.standard_normal((6, 2)))[0]
+    projection = basis @ basis.T                                   # onto the feasible plane
+    weights = np.array([1.0, -2.0, 0.5, 0.0, 3.0, 1.0])
+    cov = isotropic(2, 0.3)
+    spread = sampled_spread(lambda y: np.array([weights @ projection @ y.ravel()]), np.zeros((2, 3)),
+                            measurement_draws(cov, 20000, rng), 1)
+    exact = np.sqrt(weights @ projection @ (0.09 * np.eye(6)) @ projection.T @ weights)
+    assert spread.se_N[0] == pytest.approx(exact, rel=0.02)         # 20000 draws: SE of an SD about 0.5 %
+
+
+def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
+    """The reconciled forces are a projection onto a cone (F >= 0): here the orthant, truth at its
+    apex, group = sum. Draws around the *measured* data give a mean SE within 10 % of the estimator's
+    Monte Carlo spread (1.03 measured); fixing the active set (the linearisation) gives 1.14 and
+    draws around the *fitted* values 1.16."""
+    rng = np.random.default_rng(1)
+    cov = isotropic(2, 1.0)
+    data = rng.standard_normal((400, 2, 3))                        # 400 data sets around the truth 0
+    estimate = np.maximum(data, 0.0).sum(axis=(1, 2))
+    mean_se = np.mean([sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), y,
+                                      measurement_draws(cov, 200, rng), 1).se_N[0] for y in data])
+    assert 0.9 < mean_se / estimate.std(ddof=1) < 1.1
+    fixed_set = np.sqrt((data > 0).sum(axis=(1, 2))).mean()        # the linearised SE on each data set's face
+    assert fixed_set / estimate.std(ddof=1) > 1.1
+
+
+@pytest.fixture(scope="module")
+def noisy_small(model, subject):
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(5).normal(0.0, 0.05, landmarks.shape)
+    return upright, final, noisy, isotropic(len(landmarks), 0.05)
+
+
+def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_posture(model, noisy_small,
+                                                                                      monkeypatch):
+    upright, final, noisy, cov = noisy_small
+    seen = {}
+    real = reconcile_module.sampled_spread
+
+    def spy(group_forces_of, measured, draws, n_groups):
+        seen.update(measured=measured.copy(), draws=draws.shape)
+        return real(group_forces_of, measured, draws, n_groups)
+
+    monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
+    out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
+    st = out.statistics
+    assert out.converged and np.array_equal(seen["measured"], noisy) and seen["draws"] == (3,) + noisy.shape
+    assert st.se_draws == 3 and st.se_converged == 3 and "3 of 3" in st.se_method
+    carrying = st.group_force_N > 10.0                                  # multifidus, semispinalis, longissimus
+    assert carrying.sum() >= 2 and np.all(st.group_se_sampled_N[carrying] > 0)
+    assert np.array_equal(st.group_se_best_N, st.group_se_sampled_N)
+    again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
+    assert np.allclose(again.statistics.group_se_sampled_N, st.group_se_sampled_N, rtol=1e-6, atol=1e-9)
+
+
+def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
+    upright, final, noisy, cov = noisy_small
+    st = reconcile(model, upright, final, noisy, cov).statistics
+    assert st.group_se_sampled_N is None and st.se_draws == 0 and "linearised" in st.se_method
+    assert np.array_equal(st.group_se_best_N, st.group_se_N)
+    for bad in (-1, 1.5):
+        with pytest.raises(ValueError, match="se_samples"):
+            ReconcileOptions(se_samples=bad)
