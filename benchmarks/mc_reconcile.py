@@ -77,7 +77,8 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
-    options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=seed)
+    se_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])   # independent of the trial's noise
+    options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
     out = reconcile(s["model"], s["upright"], s["final"], measured, cov, options)
     st = out.statistics
     if st is None:
@@ -141,7 +142,7 @@ def report(rows, args, elapsed):
         print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")
     n = len(ok)
     for j, name in enumerate(ok[0]["names"]):
-        if groups[:, j].max() <= 0 and truth[name] <= 0:
+        if groups[:, j].max() <= 1e-6 and truth[name] <= 1e-6:          # a group no trial uses
             continue
         spread = groups[:, j].std(ddof=1) if n > 1 else np.nan
         band = np.sqrt((n - 1) / chi2_distribution.ppf([0.975, 0.025], n - 1)) * spread
@@ -150,10 +151,13 @@ def report(rows, args, elapsed):
                 f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:6.2f} N "
                 f"(95 % {band[0]:.2f}-{band[1]:.2f}), mean linearised SE {mean_se:6.2f} N, "
                 f"SE / SD {mean_se / spread if spread > 0 else np.nan:.2f}")
+        error = np.abs(groups[:, j] - truth[name])
+        line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
             mean_sampled = np.nanmean(sampled[:, j])
             line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
-                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f}")
+                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f}, "
+                     f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}")
         print(line)
 
 

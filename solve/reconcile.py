@@ -425,7 +425,7 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
 
 
 def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.ndarray, covariance: np.ndarray,
-              options: ReconcileOptions = ReconcileOptions()) -> Reconciliation:
+              options: ReconcileOptions = ReconcileOptions(), progress=None) -> Reconciliation:
     """Reconcile a final posture with the deformed-posture equilibrium.
 
     Parameters
@@ -437,6 +437,7 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     measured : (L, 3) mm, every landmark of landmarks.csv in the final posture (NaN: not measured)
     covariance : (L, 3, 3) mm^2 (rows of unmeasured landmarks ignored)
     options : :class:`ReconcileOptions`
+    progress : None, or called with (done, total) after each of the ``se_samples`` reconciliations
 
     Returns
     -------
@@ -463,12 +464,13 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     *final, pinned = _bar_rounds(fit, positions, rotations, forces, scale, history)
     out = replace(_finish(fit, *final, scale, tuple(history), pinned), pinned_bars=int(pinned.sum()))
     if options.se_samples and out.statistics is not None:
-        out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options))
+        out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options,
+                                                          progress))
     return out
 
 
 def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,
-                        options: ReconcileOptions) -> Statistics:
+                        options: ReconcileOptions, progress=None) -> Statistics:
     """``rec.statistics`` with the group SEs over ``options.se_samples`` reconciliations of the measured
     landmarks plus draws from their covariance, each started from the reconciled posture."""
     single = replace(options, se_samples=0)
@@ -479,7 +481,7 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
         return again.statistics.group_force_N if again.statistics is not None else None
 
     draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
-    spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names))
+    spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
                    se_converged=spread.converged)
 

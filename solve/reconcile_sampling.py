@@ -68,7 +68,8 @@ def measurement_draws(covariance: np.ndarray, samples: int, rng: np.random.Gener
 
 
 def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], measured: np.ndarray,
-                   draws: np.ndarray, n_groups: int) -> SampledSpread:
+                   draws: np.ndarray, n_groups: int, progress: Callable[[int, int], None] | None = None
+                   ) -> SampledSpread:
     """SD of the group forces over the reconciliations of ``measured + draw``.
 
     group_forces_of : reconciles one set of landmarks (N, 3) mm; returns the (G,) group forces (N),
@@ -76,11 +77,16 @@ def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], m
     measured : (N, 3) mm, the measured landmarks (NaN rows stay NaN)
     draws : (B, N, 3) mm, from :func:`measurement_draws`
     n_groups : G
+    progress : called with (draws done, draws) after each draw
     """
     measured = np.asarray(measured, float)
     if draws.shape[1:] != measured.shape:
         raise ValueError(f"draws: expected (B, {measured.shape[0]}, 3), found {draws.shape}")
-    found = [group_forces_of(measured + draw) for draw in draws]
+    found = []
+    for k, draw in enumerate(draws):
+        found.append(group_forces_of(measured + draw))
+        if progress is not None:
+            progress(k + 1, len(draws))
     stacked = np.array([f for f in found if f is not None], float).reshape(-1, n_groups)
     se = stacked.std(axis=0, ddof=1) if len(stacked) >= MIN_SAMPLES else np.full(n_groups, np.nan)
     return SampledSpread(se, stacked, len(draws), len(stacked))

@@ -22,11 +22,16 @@ EQUILIBRIUM_TABLES = ("muscle_forces", "muscle_paths", "reactions", "loads", "re
 
 
 def reconcile_posture(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray, measured: np.ndarray,
-                      covariance: np.ndarray, options: ReconcileOptions) -> Reconciliation:
-    """Reconcile the final step of node-set poses (S, B, ...) with the final posture's landmarks (L, 3)."""
+                      covariance: np.ndarray, options: ReconcileOptions, progress: bool = False) -> Reconciliation:
+    """Reconcile the final step of node-set poses (S, B, ...) with the final posture's landmarks (L, 3);
+    ``progress``: a progress bar (on a terminal) over the SE reconciliations."""
+    from tqdm import tqdm
+
     options = ReconcileOptions(**{**options.__dict__, "n_steps": len(positions) - 1})
-    return reconcile(model, (positions[0], rotations[0]), (positions[-1], rotations[-1]), measured, covariance,
-                     options)
+    with tqdm(total=options.se_samples, desc="reconcile: SE fits", unit="fit",
+              disable=None if progress and options.se_samples else True) as bar:
+        return reconcile(model, (positions[0], rotations[0]), (positions[-1], rotations[-1]), measured, covariance,
+                         options, progress=lambda done, total: bar.update(done - bar.n))
 
 
 def pose_table(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray) -> pd.DataFrame:
@@ -187,7 +192,7 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     measured, covariance = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
     slack = model.run(positions, rotations, flexion_fraction=1.0, tables=False)
-    rec = reconcile_posture(model, positions, rotations, measured, covariance, options)
+    rec = reconcile_posture(model, positions, rotations, measured, covariance, options, progress=True)
     numbers = summary_numbers(model, rec, slack, final)
     with staged_folder(out, "reconcile") as folder:
         write_reconciled(folder, model, rec, slack, final, numbers)

@@ -282,7 +282,8 @@ def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, ro
 
     label = config.geometry.final_posture
     measured, covariance = final_readings(folder / "landmarks.csv", subject, label)
-    rec = reconcile_posture(model, positions, rotations, measured, covariance, reconcile_options(config.reconcile))
+    rec = reconcile_posture(model, positions, rotations, measured, covariance, reconcile_options(config.reconcile),
+                            progress=True)
     numbers = reconcile_numbers(model, rec, result, label)
     write_reconciled(folder / "reconciled", model, rec, result, label, numbers)
     _say(summary_lines(numbers))

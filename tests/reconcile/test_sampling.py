@@ -93,13 +93,16 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     seen = {}
     real = reconcile_module.sampled_spread
 
-    def spy(group_forces_of, measured, draws, n_groups):
+    def spy(group_forces_of, measured, draws, n_groups, progress=None):
         seen.update(measured=measured.copy(), draws=draws.shape)
-        return real(group_forces_of, measured, draws, n_groups)
+        return real(group_forces_of, measured, draws, n_groups, progress)
 
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
-    out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
+    ticks = []
+    out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7),
+                    progress=lambda done, total: ticks.append((done, total)))
     st = out.statistics
+    assert ticks == [(1, 3), (2, 3), (3, 3)]
     assert out.converged and np.array_equal(seen["measured"], noisy) and seen["draws"] == (3,) + noisy.shape
     assert st.se_draws == 3 and st.se_converged == 3 and "3 of 3" in st.se_method
     carrying = st.group_force_N > 10.0                                  # multifidus, semispinalis, longissimus
