@@ -14,6 +14,7 @@ Monte Carlo SD of the reconciled group force (ratio).
 """
 
 import argparse
+import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -154,9 +155,10 @@ def report(rows, args, elapsed):
         error = np.abs(groups[:, j] - truth[name])
         line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
-            mean_sampled = np.nanmean(sampled[:, j])
+            mean_sampled, rms_sampled = np.nanmean(sampled[:, j]), np.sqrt(np.nanmean(sampled[:, j] ** 2))
             line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
-                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f}, "
+                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f} "
+                     f"(RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
                      f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}")
         print(line)
 
@@ -170,6 +172,7 @@ def main():
     parser.add_argument("--max-iterations", dest="max_iterations", type=int, default=ReconcileOptions().max_iterations)
     parser.add_argument("--margin-N", dest="margin_N", type=float, default=0.0,
                         help="truth inside the feasible postures: balanced by the LP forces + this on every strand")
+    parser.add_argument("--save", type=Path, default=None, help="write every trial's numbers to this JSON file")
     parser.add_argument("--se-samples", dest="se_samples", type=int, default=0,
                         help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
     args = parser.parse_args()
@@ -179,6 +182,9 @@ def main():
         jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples) for s in seeds]
         rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
+    if args.save:
+        args.save.write_text(json.dumps(rows, indent=1, default=lambda v: np.asarray(v).tolist()) + "\n")
+        print(f"trials -> {args.save}")
 
 
 if __name__ == "__main__":

@@ -76,6 +76,9 @@ def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
     assert 0.9 < mean_se / estimate.std(ddof=1) < 1.1
     fixed_set = np.sqrt((data > 0).sum(axis=(1, 2))).mean()        # the linearised SE on each data set's face
     assert fixed_set / estimate.std(ddof=1) > 1.1
+    around_fitted = np.mean([sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), np.maximum(y, 0.0),
+                                            measurement_draws(cov, 200, rng), 1).se_N[0] for y in data])
+    assert around_fitted / estimate.std(ddof=1) > 1.1
 
 
 @pytest.fixture(scope="module")
