@@ -87,7 +87,8 @@ def trial(args):
     names = np.asarray(s["model"].lp.layout.landmark_names)[out.landmarks]
     return {"converged": True, "steps": len(out.history), "p": st.p_value, "chi2": st.chi2, "dof": st.dof,
             "suspects": list(names[st.suspects]), "groups": st.group_force_N, "se": st.group_se_N,
-            "se_sampled": st.group_se_sampled_N, "se_converged": st.se_converged, "names": st.group_names}
+            "se_sampled": st.group_se_sampled_N, "se_converged": st.se_converged, "names": st.group_names,
+            "bias_estimate": st.group_bias_estimate_N}
 
 
 def binomial_interval(k: int, n: int) -> tuple[float, float]:
@@ -138,6 +139,7 @@ def report(rows, args, elapsed):
     truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
     sampled = np.array([r["se_sampled"] for r in ok]) if args.se_samples else None
+    bias_estimate = np.array([r["bias_estimate"] for r in ok]) if args.se_samples else None
     if sampled is not None:
         used = [r["se_converged"] for r in ok]
         print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")
@@ -159,7 +161,8 @@ def report(rows, args, elapsed):
             line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
                      f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f} "
                      f"(RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
-                     f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}")
+                     f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}; "
+                     f"mean bias estimate {np.nanmean(bias_estimate[:, j]):+6.1f} N")
         print(line)
 
 

@@ -482,8 +482,9 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
 
     draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
+    mean = spread.forces_N.mean(axis=0) if spread.converged else np.full(len(spread.se_N), np.nan)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
-                   se_converged=spread.converged)
+                   se_converged=spread.converged, group_sampled_mean_N=mean)
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

@@ -41,6 +41,7 @@ class Statistics:
     unidentified : posture/force directions the landmarks do not determine (0 when all are)
     group_se_sampled_N : (G,) SD of the group forces over perturbed-data reconciliations
         (:mod:`solve.reconcile_sampling`), None when not sampled; se_draws, se_converged : its draws
+    group_sampled_mean_N : (G,) mean of the group forces over those reconciliations (None when not sampled)
     """
 
     chi2: float
@@ -59,11 +60,22 @@ class Statistics:
     group_se_sampled_N: np.ndarray | None = None
     se_draws: int = 0
     se_converged: int = 0
+    group_sampled_mean_N: np.ndarray | None = None
 
     @property
     def group_se_best_N(self) -> np.ndarray:
         """(G,) the sampled SEs where there are (calibrated, docs/reconcile.md), else the linearised."""
         return self.group_se_N if self.group_se_sampled_N is None else self.group_se_sampled_N
+
+    @property
+    def group_bias_estimate_N(self) -> np.ndarray | None:
+        """(G,) the estimate's bias, extrapolated from the draws: they carry twice the measurements'
+        variance, so for a bias in proportion to sigma it is (mean of the draws - estimate) / (sqrt 2 - 1)
+        (simulation-extrapolation, Cook & Stefanski 1994; measured against the Monte Carlo in
+        docs/reconcile.md). Not subtracted from anything."""
+        if self.group_sampled_mean_N is None:
+            return None
+        return (self.group_sampled_mean_N - self.group_force_N) / (np.sqrt(2.0) - 1.0)
 
     @property
     def se_method(self) -> str:

@@ -76,7 +76,8 @@ def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | 
     """Per muscle group: reconciled total force and its SE, and the slack LP's total at the measured posture.
 
     ``reconciled_se_N`` is the sampled SE where the reconciliation sampled one (``se_samples`` > 0),
-    else the linearised; both are also given on their own (NaN where not computed).
+    else the linearised; both are also given on their own (NaN where not computed), with the mean over
+    the sampled reconciliations and the bias extrapolated from it (``Statistics.group_bias_estimate_N``).
     """
     layout = model.lp.layout
     recon = group_forces(layout, rec.strand_force_N)
@@ -89,7 +90,9 @@ def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | 
     frame = pd.DataFrame({"group": list(recon), "reconciled_force_N": list(recon.values()),
                           "reconciled_se_N": column(stats.group_se_best_N if stats is not None else None),
                           "reconciled_se_linearised_N": column(stats.group_se_N if stats is not None else None),
-                          "reconciled_se_sampled_N": column(stats.group_se_sampled_N if stats is not None else None)})
+                          "reconciled_se_sampled_N": column(stats.group_se_sampled_N if stats is not None else None),
+                          "sampled_mean_N": column(stats.group_sampled_mean_N if stats is not None else None),
+                          "bias_estimate_N": column(stats.group_bias_estimate_N if stats is not None else None)})
     if slack is not None:
         frame["slack_lp_force_N"] = list(group_forces(layout, slack.deformed.strand_force_N).values())
     return frame

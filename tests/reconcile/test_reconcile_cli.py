@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -78,6 +79,7 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     assert groups.loc["multifidus", "reconciled_se_sampled_N"] > 0                  # 3 perturbed reconciliations
     assert groups.loc["multifidus", "reconciled_se_N"] == groups.loc["multifidus", "reconciled_se_sampled_N"]
     assert groups.loc["multifidus", "reconciled_se_linearised_N"] > 0
+    assert np.isfinite(groups.loc["multifidus", ["sampled_mean_N", "bias_estimate_N"]].to_numpy(float)).all()
     assert "3 of 3 converged" in block["se_method"]
     printed = capsys.readouterr().out
     assert "reconcile: converged" in printed and "chi2" in printed and "3 of 3 converged" in printed

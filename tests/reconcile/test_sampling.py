@@ -66,14 +66,19 @@ def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
     """The reconciled forces are a projection onto a cone (F >= 0): here the orthant, truth at its
     apex, group = sum. Draws around the *measured* data give a mean SE within 10 % of the estimator's
     Monte Carlo spread (1.03 measured); fixing the active set (the linearisation) gives 1.14 and
-    draws around the *fitted* values 1.16."""
+    draws around the *fitted* values 1.16. The draws' mean extrapolates the bias."""
     rng = np.random.default_rng(1)
     cov = isotropic(2, 1.0)
     data = rng.standard_normal((400, 2, 3))                        # 400 data sets around the truth 0
     estimate = np.maximum(data, 0.0).sum(axis=(1, 2))
-    mean_se = np.mean([sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), y,
-                                      measurement_draws(cov, 200, rng), 1).se_N[0] for y in data])
+    spreads = [sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), y, measurement_draws(cov, 200, rng), 1)
+               for y in data]
+    mean_se = np.mean([spread.se_N[0] for spread in spreads])
     assert 0.9 < mean_se / estimate.std(ddof=1) < 1.1
+    # the cone is scale-free, so the bias grows in proportion to sigma and the draws (variance 2 S)
+    # extrapolate it: (mean of the draws - estimate) / (sqrt 2 - 1) ~ bias = E[estimate] - 0
+    extrapolated = np.mean([s.forces_N.mean() - e for s, e in zip(spreads, estimate)]) / (np.sqrt(2) - 1)
+    assert extrapolated == pytest.approx(estimate.mean(), rel=0.1)
     fixed_set = np.sqrt((data > 0).sum(axis=(1, 2))).mean()        # the linearised SE on each data set's face
     assert fixed_set / estimate.std(ddof=1) > 1.1
     around_fitted = np.mean([sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), np.maximum(y, 0.0),
@@ -111,6 +116,7 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     carrying = st.group_force_N > 10.0                                  # multifidus, semispinalis, longissimus
     assert carrying.sum() >= 2 and np.all(st.group_se_sampled_N[carrying] > 0)
     assert np.array_equal(st.group_se_best_N, st.group_se_sampled_N)
+    assert np.allclose(st.group_bias_estimate_N * (np.sqrt(2) - 1), st.group_sampled_mean_N - st.group_force_N)
     again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
     assert np.allclose(again.statistics.group_se_sampled_N, st.group_se_sampled_N, rtol=1e-6, atol=1e-9)
 
@@ -119,6 +125,7 @@ def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
     upright, final, noisy, cov = noisy_small
     st = reconcile(model, upright, final, noisy, cov).statistics
     assert st.group_se_sampled_N is None and st.se_draws == 0 and "linearised" in st.se_method
+    assert st.group_sampled_mean_N is None and st.group_bias_estimate_N is None
     assert np.array_equal(st.group_se_best_N, st.group_se_N)
     for bad in (-1, 1.5):
         with pytest.raises(ValueError, match="se_samples"):
