@@ -4,8 +4,8 @@ Why not the linearisation alone (:mod:`solve.reconcile_stats`): with F >= 0 the 
 is, locally, the projection of the measurements onto a polyhedral cone of feasible postures, and
 the group forces are a piecewise-linear function of it. The linearised posterior fixes the active
 set of one trial as if it held for every noise; Monte Carlo shows it overstates the spread of the
-group forces by 28-190 % (docs/reconcile.md), because the faces near zero force truncate the
-spread.
+forces of the groups that carry the flexion by 29-152 % (docs/reconcile.md), because the faces
+near zero force truncate the spread.
 
 Method: randomised maximum likelihood (Oliver, He & Reynolds 1996; Kitanidis 1995): draw
 ``e_b ~ N(0, S)`` from the landmarks' own covariances, reconcile ``y + e_b`` (the *measured*
@@ -13,7 +13,8 @@ landmarks, not the reconciled ones), and take the SD of each group force over th
 linear equations without active bounds this is the linearised posterior exactly (the projection
 P of ``y + e`` spreads as ``P S P'``); with the bounds each draw meets the same cone the data met.
 A parametric bootstrap around the reconciled landmarks instead starts every draw from a posture
-already pushed into a larger face and overstated the spread by 10-84 % (docs/reconcile.md).
+already pushed into a larger face: on a projection onto the orthant it overstates the spread by
+16 %, as much as the fixed active set (tests/reconcile/test_sampling.py).
 """
 
 from __future__ import annotations
