@@ -10,7 +10,8 @@ Monte Carlo SD of the reconciled group force (ratio).
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 20 --misread 2 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --margin-N 0.1   # a truth inside
-    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20   # sampled SEs too
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --save mc.json  # sampled SEs
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --report mc.json  # again
 """
 
 import argparse
@@ -99,6 +100,15 @@ def binomial_interval(k: int, n: int) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
+def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) -> tuple[float, float]:
+    """95 % interval of mean(SE) / SD(values) with the trials resampled (bootstrap; no normality
+    assumed, so a spread set by a few trials shows as a wide interval)."""
+    pick = np.random.default_rng(0).integers(0, len(values), (resamples, len(values)))
+    spread = values[pick].std(axis=1, ddof=1)
+    ratio = np.nanmean(se[pick], axis=1) / np.where(spread > 0, spread, np.nan)
+    return tuple(float(v) for v in np.nanpercentile(ratio, [2.5, 97.5]))
+
+
 def truth_groups(margin_N: float = 0.0):
     """Group forces (N) of the chain's own deformed LP on the truth."""
     if _STATE.get("margin_N") != margin_N:
@@ -139,7 +149,8 @@ def report(rows, args, elapsed):
     truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
     sampled = np.array([r["se_sampled"] for r in ok]) if args.se_samples else None
-    bias_estimate = np.array([r["bias_estimate"] for r in ok]) if args.se_samples else None
+    bias_estimate = np.array([np.full(len(r["groups"]), np.nan) if r.get("bias_estimate") is None
+                              else r["bias_estimate"] for r in ok], float) if args.se_samples else None
     if sampled is not None:
         used = [r["se_converged"] for r in ok]
         print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")
@@ -158,11 +169,16 @@ def report(rows, args, elapsed):
         line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
             mean_sampled, rms_sampled = np.nanmean(sampled[:, j]), np.sqrt(np.nanmean(sampled[:, j] ** 2))
+            lo, hi = ratio_interval(groups[:, j], sampled[:, j])
             line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
                      f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f} "
-                     f"(RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
+                     f"(trials resampled: 95 % {lo:.2f}-{hi:.2f}; "
+                     f"RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
                      f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}; "
-                     f"mean bias estimate {np.nanmean(bias_estimate[:, j]):+6.1f} N")
+                     f"mean bias estimate {np.nanmean(bias_estimate[:, j]):+6.1f} N (estimate minus it: SD "
+                     f"{np.std(groups[:, j] - bias_estimate[:, j], ddof=1):.2f} N, RMS error "
+                     f"{np.sqrt(np.mean((groups[:, j] - bias_estimate[:, j] - truth[name]) ** 2)):.2f} N against "
+                     f"{np.sqrt(np.mean((groups[:, j] - truth[name]) ** 2)):.2f} N)")
         print(line)
 
 
@@ -178,7 +194,13 @@ def main():
     parser.add_argument("--save", type=Path, default=None, help="write every trial's numbers to this JSON file")
     parser.add_argument("--se-samples", dest="se_samples", type=int, default=0,
                         help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
+    parser.add_argument("--report", type=Path, default=None,
+                        help="report the trials of an earlier --save (with the same other options) without running")
     args = parser.parse_args()
+    if args.report:
+        rows = json.loads(args.report.read_text())
+        report(rows, args, float("nan"))
+        return
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
