@@ -148,7 +148,8 @@ def report(rows, args, elapsed):
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
     truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
-    sampled = np.array([r["se_sampled"] for r in ok]) if args.se_samples else None
+    sampled = np.array([np.full(len(r["groups"]), np.nan) if r.get("se_sampled") is None else r["se_sampled"]
+                        for r in ok], float) if args.se_samples else None
     bias_estimate = np.array([np.full(len(r["groups"]), np.nan) if r.get("bias_estimate") is None
                               else r["bias_estimate"] for r in ok], float) if args.se_samples else None
     if sampled is not None:

@@ -48,7 +48,7 @@ from solve.reconcile_qp import (
     step_program,
     step_solver,
 )
-from solve.reconcile_sampling import measurement_draws, sampled_spread
+from solve.reconcile_sampling import MIN_SAMPLES, measurement_draws, sampled_spread
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -103,8 +103,8 @@ class ReconcileOptions:
             raise ValueError(f"n_steps: expected a whole number >= 1, found {self.n_steps!r}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ValueError(f"max_iterations: expected a whole number >= 1, found {self.max_iterations!r}")
-        if int(self.se_samples) != self.se_samples or self.se_samples < 0:
-            raise ValueError(f"se_samples: expected a whole number >= 0, found {self.se_samples!r}")
+        if int(self.se_samples) != self.se_samples or self.se_samples < 0 or self.se_samples == 1:
+            raise ValueError(f"se_samples: expected 0 or a whole number >= 2, found {self.se_samples!r}")
         for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
@@ -482,9 +482,9 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
 
     draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
-    mean = spread.forces_N.mean(axis=0) if spread.converged else np.full(len(spread.se_N), np.nan)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
-                   se_converged=spread.converged, group_sampled_mean_N=mean)
+                   se_converged=spread.converged, group_sampled_mean_N=spread.forces_N.mean(axis=0)
+                   if spread.converged >= MIN_SAMPLES else None)
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

@@ -63,9 +63,14 @@ class Statistics:
     group_sampled_mean_N: np.ndarray | None = None
 
     @property
+    def sampled(self) -> bool:
+        """Whether the sampled SEs exist (at least two draws converged)."""
+        return self.group_se_sampled_N is not None and self.se_converged >= 2
+
+    @property
     def group_se_best_N(self) -> np.ndarray:
         """(G,) the sampled SEs where there are (calibrated, docs/reconcile.md), else the linearised."""
-        return self.group_se_N if self.group_se_sampled_N is None else self.group_se_sampled_N
+        return self.group_se_sampled_N if self.sampled else self.group_se_N
 
     @property
     def group_bias_estimate_N(self) -> np.ndarray | None:
@@ -73,7 +78,7 @@ class Statistics:
         variance, so for a bias in proportion to sigma it is (mean of the draws - estimate) / (sqrt 2 - 1)
         (simulation-extrapolation, Cook & Stefanski 1994; measured against the Monte Carlo in
         docs/reconcile.md). Not subtracted from anything."""
-        if self.group_sampled_mean_N is None:
+        if not self.sampled:
             return None
         return (self.group_sampled_mean_N - self.group_force_N) / (np.sqrt(2.0) - 1.0)
 
@@ -81,7 +86,8 @@ class Statistics:
     def se_method(self) -> str:
         if self.group_se_sampled_N is None:
             return "linearised at the solution's active set"
-        return f"perturbed-data reconciliations ({self.se_converged} of {self.se_draws} converged)"
+        drawn = f"{self.se_converged} of {self.se_draws} perturbed-data reconciliations converged"
+        return drawn if self.sampled else f"linearised at the solution's active set (only {drawn})"
 
 
 def active_sets(layout, forces: np.ndarray, tol: float = 1e-8) -> tuple[np.ndarray, np.ndarray]:

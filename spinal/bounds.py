@@ -37,6 +37,7 @@ MAX_STEPS = 1000               # posture increments (nodes --steps, geometry.ste
 MAX_INCREMENTS = 1000          # structural --increments
 MAX_CHUNK = 100_000            # trials per chunk
 MAX_ITERATIONS = 100_000       # SQP steps of one reconciliation (a converging one takes a few to tens)
+MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations for the group-force SEs (about 0.4-1 s each)
 MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 
@@ -69,6 +70,7 @@ OPTION_RANGES = {
     "workers": (1, None, False), "final_step": (1, MAX_STEPS, False), "tolerance": (0.0, 1000.0, True),
     "chunk": (1, MAX_CHUNK, False), "body_weight_N": (0.0, BODY_WEIGHT_N, True),
     "gross_error_sd": (0.0, MAX_GROSS_ERROR_SD, True), "max_iterations": (1, MAX_ITERATIONS, False),
+    "se_samples": (0, MAX_SE_SAMPLES, False),
 }
 
 

@@ -96,12 +96,11 @@ POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weig
             ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
 NON_NEGATIVE = {("loads", "dead_load_N"), ("reconcile", "se_samples"), ("reconcile", "se_seed")}
 MAX_STEPS = bounds.MAX_STEPS
-MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations at most (about 1 s each at film accuracy)
 # largest plausible value of a number key (docs/reliability.md)
 MAXIMUM = {("geometry", "steps"): MAX_STEPS, ("loads", "dead_load_N"): bounds.FORCE_N,
            ("lp", "reaction_weight"): bounds.OBJECTIVE_WEIGHT, ("lp", "moment_weight_upright"): bounds.OBJECTIVE_WEIGHT,
            ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT,
-           ("reconcile", "se_samples"): MAX_SE_SAMPLES}
+           ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 
@@ -149,6 +148,8 @@ def _check_range(path: Path, section: str, name: str, value) -> None:
         raise InputError(path, "out of range", key=key, expected=f"at most {MAXIMUM[(section, name)]:g}", found=value)
     if (section, name) in NON_NEGATIVE and not value >= 0:
         raise InputError(path, "out of range", key=key, expected="a value >= 0", found=value)
+    if (section, name) == ("reconcile", "se_samples") and value == 1:       # an SD needs two draws
+        raise InputError(path, "out of range", key=key, expected="0 (linearised SEs only) or at least 2", found=value)
     if (section, name) in CHOICES and value not in CHOICES[(section, name)]:
         raise InputError(path, "unknown value", key=key, expected="one of " + ", ".join(CHOICES[(section, name)]),
                          found=value)

@@ -16,12 +16,15 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+import numpy as np
 
 from spinal import __version__
 from spinal.errors import InputError
@@ -329,3 +332,18 @@ def remember_written(paths) -> None:
     for folder, files in by_folder.items():
         table = _written(folder) | {p.name: _digest(p) for p in files}
         write_text_atomic(folder / WRITTEN, json.dumps(table, indent=2, sort_keys=True) + "\n")
+
+
+def json_ready(value):
+    """JSON-ready copy: numpy numbers to Python, NaN and infinities to None (strict JSON has no NaN)."""
+    if isinstance(value, dict):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_ready(v) for v in value]
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value

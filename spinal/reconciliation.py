@@ -17,6 +17,7 @@ import pandas as pd
 from geometry.rotations import matrix_to_quaternion
 from solve.chain import ChainResult, CompleteModel
 from solve.reconcile import ReconcileOptions, Reconciliation, reconcile
+from spinal.output import json_ready
 
 EQUILIBRIUM_TABLES = ("muscle_forces", "muscle_paths", "reactions", "loads", "residuals")
 
@@ -113,7 +114,7 @@ def summary_numbers(model: CompleteModel, rec: Reconciliation, slack: ChainResul
                     "gross_error_sd": model_threshold(rec), "suspects": adj.loc[adj["suspect"], "landmark"].tolist(),
                     "largest_normalised_sd": float(np.abs(stats.normalised).max()) if len(stats.normalised) else 0.0,
                     "not_identified_directions": stats.unidentified, "se_method": stats.se_method}
-    return numbers
+    return json_ready(numbers)              # strict JSON: a group without a sampled SE gets null, not NaN
 
 
 def model_threshold(rec: Reconciliation) -> float | None:
@@ -124,20 +125,26 @@ def model_threshold(rec: Reconciliation) -> float | None:
 def summary_lines(numbers: dict) -> list[str]:
     """Console lines of the reconciliation."""
     lines = [f"reconcile: {numbers['status']}{' (' + numbers['message'] + ')' if numbers['message'] else ''}, "
-             f"{numbers['steps']} steps, residual {numbers['relative_residual']:.2e} of the largest load"]
+             f"{numbers['steps']} steps, residual {_shown(numbers['relative_residual'], '.2e')} of the largest load"]
     if "chi2" in numbers:
-        lines.append(f"reconcile: chi2 {numbers['chi2']:.1f} on {numbers['dof']} dof, p = {numbers['p_value']:.3f}; "
+        lines.append(f"reconcile: chi2 {numbers['chi2']:.1f} on {numbers['dof']} dof, "
+                     f"p = {_shown(numbers['p_value'], '.3f')}; "
                      f"largest adjustment {max(numbers['largest_adjustments_mm'].values(), default=0):.4f} mm, "
                      f"largest normalised {numbers['largest_normalised_sd']:.2f} SD; suspects: "
                      f"{', '.join(numbers['suspects']) or 'none'}")
     if "se_method" in numbers:
-        lines.append(f"reconcile: group-force SEs from {numbers['se_method']}")
+        lines.append(f"reconcile: group-force SEs: {numbers['se_method']}")
     for g in numbers["groups"]:
-        if g["reconciled_force_N"] > 0 or g.get("slack_lp_force_N", 0) > 0:
-            slack = f" (slack LP {g['slack_lp_force_N']:.1f} N)" if "slack_lp_force_N" in g else ""
-            lines.append(f"reconcile: {g['group']:<22} {g['reconciled_force_N']:8.1f} +- {g['reconciled_se_N']:.1f} N"
-                         + slack)
+        if (g["reconciled_force_N"] or 0) > 0 or (g.get("slack_lp_force_N") or 0) > 0:
+            slack = f" (slack LP {_shown(g['slack_lp_force_N'], '.1f')} N)" if "slack_lp_force_N" in g else ""
+            lines.append(f"reconcile: {g['group']:<22} {_shown(g['reconciled_force_N'], '8.1f')} +- "
+                         f"{_shown(g['reconciled_se_N'], '.1f')} N" + slack)
     return lines
+
+
+def _shown(value, spec: str) -> str:
+    """A number of the summary (None where it was not finite) as text."""
+    return "n/a" if value is None else format(value, spec)
 
 
 def write_reconciled(folder: Path, model: CompleteModel, rec: Reconciliation, slack: ChainResult | None,

@@ -17,35 +17,18 @@ Standard library only (http.server); one thread per request, the session holds a
 from __future__ import annotations
 
 import json
-import math
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
-import numpy as np
-
 from spinal.digitise.inputs import display_png
+from spinal.output import json_ready
 from spinal.ports import HOST  # never another interface: the page writes files on this machine
 
 STATIC = Path(__file__).resolve().parent / "static"
 STATIC_TYPES = {"index.html": "text/html; charset=utf-8", "digitise.js": "text/javascript; charset=utf-8",
                 "digitise.css": "text/css; charset=utf-8"}
 MAX_BODY_BYTES = 16_384
-
-
-def _plain(value):
-    """JSON-ready copy: numpy numbers to Python, NaN and infinities to None."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, (np.floating, float)):
-        return float(value) if math.isfinite(value) else None
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.bool_):
-        return bool(value)
-    return value
 
 
 def make_handler(session):
@@ -67,7 +50,7 @@ def make_handler(session):
             self.wfile.write(body)
 
         def _json(self, payload, status: int = 200) -> None:
-            self._send(status, json.dumps(_plain(payload)).encode("utf-8"), "application/json")
+            self._send(status, json.dumps(json_ready(payload)).encode("utf-8"), "application/json")
 
         def do_GET(self):
             url = urlparse(self.path)

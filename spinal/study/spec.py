@@ -8,7 +8,7 @@ inputs) identifies the worker state cached by :func:`spinal.study.trials.worker_
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -78,8 +78,16 @@ def content_hash(*parts) -> str:
     """Short SHA-256 of files (Paths) and plain values: the identity of a study's inputs."""
     digest = hashlib.sha256()
     for part in parts:
-        digest.update(part.read_bytes() if isinstance(part, Path) else repr(part).encode())
+        digest.update(part.read_bytes() if isinstance(part, Path) else part if isinstance(part, bytes)
+                      else repr(part).encode())
     return digest.hexdigest()[:16]
+
+
+def reconcile_identity(options: ReconcileOptions) -> bytes:
+    """The reconciliation's part of a study's identity: the options' repr without the SE-sampling keys
+    (a study never samples, :mod:`spinal.study.session`), so that a study made before they existed resumes."""
+    kept = ", ".join(f"{f.name}={getattr(options, f.name)!r}" for f in fields(options) if not f.name.startswith("se_"))
+    return f"{type(options).__name__}({kept})".encode()
 
 
 def build_spec(config, truth_path: Path, final_step: int | None, noise_on: str,
@@ -99,7 +107,8 @@ def build_spec(config, truth_path: Path, final_step: int | None, noise_on: str,
     tables = {k: getattr(subject, k) for k in ("bodies", "landmarks", "muscles", "couplings", "elements", "discs")}
     files = input_files(config) + [truth_path]       # every input file, by content: a changed one is another study
     # a study without reconciliation keeps the identity it had before the option existed (it resumes)
-    key = content_hash(*files, final, noise_on, tolerance, *([] if reconcile is None else [reconcile]))
+    identity = [] if reconcile is None else [reconcile_identity(reconcile)]
+    key = content_hash(*files, final, noise_on, tolerance, *identity)
     geometry = setup.geometry if setup.mode == "ideal" else ProjectiveGeometry(setup.projection_matrices)
     return StudySpec(tables, chain_settings(config), positions, rotations, noise_on, geometry, setup.view,
                      tuple(setup.origin_mm), tolerance, 0.0, key, f"{truth_path.name} steps 0..{final}",

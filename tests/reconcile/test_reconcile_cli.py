@@ -25,13 +25,17 @@ def exact(tmp_path_factory):
     return folder
 
 
+def _no_nan(token):
+    raise ValueError(f"not JSON: {token}")
+
+
 def test_reconcile_returns_the_truth(exact, capsys):
     out = exact / "reconciled"
     code = main(["reconcile", str(exact / "nodes"), str(exact / "landmarks.csv"), "--subject", str(SAMPLE),
                  "--final", "small.1", "--config", str(SAMPLE / "consistent" / "run_small.toml"), "--se-samples", "0",
                  "-o", str(out)])
     assert code == 0
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)     # strict JSON
     assert summary["status"] == "converged"
     assert max(summary["largest_adjustments_mm"].values()) < 1e-6
     adjustments = pd.read_csv(out / "adjustments.csv")
@@ -70,7 +74,7 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     assert main(["run", str(tmp_path / "run.toml"), "-o", str(tmp_path / "out")]) == 0
     out = tmp_path / "out"
     assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
-    block = json.loads((out / "summary.json").read_text())["reconcile"]
+    block = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)["reconcile"]
     assert block["status"] == "converged"
     assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
     residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
@@ -80,9 +84,9 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
     assert groups.loc["multifidus", "reconciled_se_N"] == groups.loc["multifidus", "reconciled_se_sampled_N"]
     assert groups.loc["multifidus", "reconciled_se_linearised_N"] > 0
     assert np.isfinite(groups.loc["multifidus", ["sampled_mean_N", "bias_estimate_N"]].to_numpy(float)).all()
-    assert "3 of 3 converged" in block["se_method"]
+    assert "3 of 3 perturbed-data reconciliations converged" in block["se_method"]
     printed = capsys.readouterr().out
-    assert "reconcile: converged" in printed and "chi2" in printed and "3 of 3 converged" in printed
+    assert "reconcile: converged" in printed and "chi2" in printed and "3 of 3 perturbed" in printed
 
 
 def test_config_section_is_validated(tmp_path):
@@ -100,8 +104,8 @@ def test_config_section_is_validated(tmp_path):
     with pytest.raises(InputError, match="reconcile.max_iterations"):
         load_config(tmp_path / "bad2.toml")
     assert config.reconcile.se_samples == 20 and config.reconcile.se_seed == 0         # the defaults
-    for value, problem in (("-1", "out of range"), ("2.5", "wrong type"), ("20000", "out of range"),
-                           ("true", "wrong type")):
+    for value, problem in (("-1", "out of range"), ("1", "out of range"), ("2.5", "wrong type"),
+                           ("20000", "out of range"), ("true", "wrong type")):
         (tmp_path / "bad3.toml").write_text(text + f"\n[reconcile]\nse_samples = {value}\n")
         with pytest.raises(InputError, match=f"reconcile.se_samples.*{problem}|{problem}.*reconcile.se_samples"):
             load_config(tmp_path / "bad3.toml")

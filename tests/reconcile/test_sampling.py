@@ -1,5 +1,7 @@
 """Group-force SEs from perturbed-data reconciliations (solve/reconcile_sampling.py)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -15,9 +17,10 @@ def test_draws_have_each_landmarks_own_covariance():
     assert draws.shape == (40000, 2, 3)
     for k in range(2):
         sample = np.cov(draws[:, k, :].T)
-        # 40000 draws: the sample covariance is within about 1 % (SE sqrt(2 / n)) of each entry's scale
-        scale = np.sqrt(np.outer(np.diag(cov[k]), np.diag(cov[k])))
-        assert np.abs(sample - cov[k]).max() < 0.04 * scale.max()
+        # each entry within 4 of its own SEs, sqrt((S_ii S_jj + S_ij^2) / n)
+        d = np.diag(cov[k])
+        se = np.sqrt((np.outer(d, d) + cov[k] ** 2) / len(draws))
+        assert np.all(np.abs(sample - cov[k]) < 4 * se)
     assert abs(np.corrcoef(draws[:, 0, 0], draws[:, 1, 0])[0, 1]) < 0.03      # landmarks independent
 
 
@@ -98,14 +101,22 @@ def noisy_small(model, subject):
 def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_posture(model, noisy_small,
                                                                                       monkeypatch):
     upright, final, noisy, cov = noisy_small
-    seen = {}
-    real = reconcile_module.sampled_spread
+    seen, starts, drawn = {}, [], []
+    real_spread, real_reconcile = reconcile_module.sampled_spread, reconcile_module.reconcile
 
     def spy(group_forces_of, measured, draws, n_groups, progress=None):
         seen.update(measured=measured.copy(), draws=draws.shape)
-        return real(group_forces_of, measured, draws, n_groups, progress)
+        return real_spread(group_forces_of, measured, draws, n_groups, progress)
+
+    def inner(model, upright, start, landmarks, covariance, options, progress=None):
+        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress)
+        if options.se_samples == 0:                                   # a draw
+            starts.append(start[0].copy())
+            drawn.append(out.statistics.group_force_N)
+        return out
 
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
+    monkeypatch.setattr(reconcile_module, "reconcile", inner)
     ticks = []
     out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7),
                     progress=lambda done, total: ticks.append((done, total)))
@@ -116,9 +127,35 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     carrying = st.group_force_N > 10.0                                  # multifidus, semispinalis, longissimus
     assert carrying.sum() >= 2 and np.all(st.group_se_sampled_N[carrying] > 0)
     assert np.array_equal(st.group_se_best_N, st.group_se_sampled_N)
+    assert all(np.array_equal(p, out.positions[-1]) for p in starts)          # from the reconciled posture
+    assert np.allclose(st.group_sampled_mean_N, np.mean(drawn, axis=0))
+    assert np.allclose(st.group_se_sampled_N, np.std(drawn, axis=0, ddof=1))
     assert np.allclose(st.group_bias_estimate_N * (np.sqrt(2) - 1), st.group_sampled_mean_N - st.group_force_N)
     again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
     assert np.allclose(again.statistics.group_se_sampled_N, st.group_se_sampled_N, rtol=1e-6, atol=1e-9)
+    other = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=8))
+    assert not np.allclose(other.statistics.group_se_sampled_N[carrying], st.group_se_sampled_N[carrying])
+
+
+def test_too_few_converged_draws_fall_back_to_the_linearised_ses(model, noisy_small, monkeypatch):
+    upright, final, noisy, cov = noisy_small
+    real_reconcile = reconcile_module.reconcile
+    calls = []
+
+    def failing(model, upright, start, landmarks, covariance, options, progress=None):
+        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress)
+        if options.se_samples == 0:
+            calls.append(1)
+            if len(calls) > 1:                                         # only the first draw converges
+                return replace(out, status="stalled", message="test", statistics=None)
+        return out
+
+    monkeypatch.setattr(reconcile_module, "reconcile", failing)
+    st = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3)).statistics
+    assert st.se_draws == 3 and st.se_converged == 1 and not st.sampled
+    assert np.array_equal(st.group_se_best_N, st.group_se_N) and np.isnan(st.group_se_sampled_N).all()
+    assert st.group_sampled_mean_N is None and st.group_bias_estimate_N is None
+    assert "linearised" in st.se_method and "only 1 of 3" in st.se_method
 
 
 def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
@@ -127,6 +164,6 @@ def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
     assert st.group_se_sampled_N is None and st.se_draws == 0 and "linearised" in st.se_method
     assert st.group_sampled_mean_N is None and st.group_bias_estimate_N is None
     assert np.array_equal(st.group_se_best_N, st.group_se_N)
-    for bad in (-1, 1.5):
+    for bad in (-1, 1, 1.5):
         with pytest.raises(ValueError, match="se_samples"):
             ReconcileOptions(se_samples=bad)

@@ -62,6 +62,16 @@ def test_options_come_from_the_reconcile_section_with_the_command_line_over_it()
                                                                        bar_rounds=2, tol=1e-7)
 
 
+def test_the_se_sampling_keys_are_not_part_of_the_study_identity():
+    """A study never samples SEs; its identity is the options' repr as it was before those keys existed."""
+    from spinal.study.spec import reconcile_identity
+
+    assert reconcile_identity(ReconcileOptions()).decode() == repr(ReconcileOptions()).replace(
+        ", se_samples=0, se_seed=0", "")
+    assert reconcile_identity(ReconcileOptions(se_samples=20, se_seed=3)) == reconcile_identity(ReconcileOptions())
+    assert reconcile_identity(ReconcileOptions(max_iterations=7)) != reconcile_identity(ReconcileOptions())
+
+
 def test_reconciliation_is_part_of_the_study_identity():
     config = load_config(CONFIG)
     keys = {build_spec(config, TRUTH, None, "landmarks", 1e-3, options).key
