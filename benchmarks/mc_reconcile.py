@@ -100,6 +100,11 @@ def binomial_interval(k: int, n: int) -> tuple[float, float]:
     return float(lo), float(hi)
 
 
+def group_column(rows, key: str) -> np.ndarray:
+    """(trials, G) of a per-group entry of the trials' rows (NaN where a trial has none)."""
+    return np.array([np.full(len(r["groups"]), np.nan) if r.get(key) is None else r[key] for r in rows], float)
+
+
 def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) -> tuple[float, float]:
     """95 % interval of mean(SE) / SD(values) with the trials resampled (bootstrap; no normality
     assumed, so a spread set by a few trials shows as a wide interval)."""
@@ -148,10 +153,8 @@ def report(rows, args, elapsed):
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
     truth = truth_groups(args.margin_N)
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
-    sampled = np.array([np.full(len(r["groups"]), np.nan) if r.get("se_sampled") is None else r["se_sampled"]
-                        for r in ok], float) if args.se_samples else None
-    bias_estimate = np.array([np.full(len(r["groups"]), np.nan) if r.get("bias_estimate") is None
-                              else r["bias_estimate"] for r in ok], float) if args.se_samples else None
+    sampled = group_column(ok, "se_sampled") if args.se_samples else None
+    bias_estimate = group_column(ok, "bias_estimate") if args.se_samples else None
     if sampled is not None:
         used = [r["se_converged"] for r in ok]
         print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")

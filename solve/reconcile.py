@@ -48,7 +48,7 @@ from solve.reconcile_qp import (
     step_program,
     step_solver,
 )
-from solve.reconcile_sampling import MIN_SAMPLES, measurement_draws, sampled_spread
+from solve.reconcile_sampling import measurement_draws, sampled_spread
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -483,8 +483,7 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
     draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
-                   se_converged=spread.converged, group_sampled_mean_N=spread.forces_N.mean(axis=0)
-                   if spread.converged >= MIN_SAMPLES else None)
+                   se_converged=spread.converged, group_sampled_mean_N=spread.mean_N)
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

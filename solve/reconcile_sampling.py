@@ -32,11 +32,13 @@ class SampledSpread:
     """Spread of the group forces over perturbed-data reconciliations.
 
     se_N : (G,) SD of each group force over the converged draws (N; NaN with fewer than 2)
+    mean_N : (G,) their mean (N), None with fewer than 2
     forces_N : (B', G) group forces of the converged draws
     draws : draws tried; converged : draws whose reconciliation converged
     """
 
     se_N: np.ndarray
+    mean_N: np.ndarray | None
     forces_N: np.ndarray
     draws: int
     converged: int
@@ -89,5 +91,6 @@ def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], m
         if progress is not None:
             progress(k + 1, len(draws))
     stacked = np.array([f for f in found if f is not None], float).reshape(-1, n_groups)
-    se = stacked.std(axis=0, ddof=1) if len(stacked) >= MIN_SAMPLES else np.full(n_groups, np.nan)
-    return SampledSpread(se, stacked, len(draws), len(stacked))
+    if len(stacked) < MIN_SAMPLES:
+        return SampledSpread(np.full(n_groups, np.nan), None, stacked, len(draws), len(stacked))
+    return SampledSpread(stacked.std(axis=0, ddof=1), stacked.mean(axis=0), stacked, len(draws), len(stacked))

@@ -25,6 +25,7 @@ from scipy import linalg
 from scipy.stats import chi2 as chi2_distribution
 
 from solve.consistent import ROW_SCALE
+from solve.reconcile_sampling import MIN_SAMPLES
 
 ACTIVE_FORCE_N = 1e-7
 
@@ -65,7 +66,7 @@ class Statistics:
     @property
     def sampled(self) -> bool:
         """Whether the sampled SEs exist (at least two draws converged)."""
-        return self.group_se_sampled_N is not None and self.se_converged >= 2
+        return self.group_se_sampled_N is not None and self.se_converged >= MIN_SAMPLES
 
     @property
     def group_se_best_N(self) -> np.ndarray:

@@ -84,16 +84,18 @@ def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | 
     recon = group_forces(layout, rec.strand_force_N)
     stats = rec.statistics
 
-    def column(values):
-        found = dict(zip(stats.group_names, values)) if stats is not None and values is not None else {}
+    def column(attribute: str) -> list[float]:
+        """One of the statistics' (G,) group arrays in this table's group order (NaN where absent)."""
+        values = getattr(stats, attribute) if stats is not None else None
+        found = dict(zip(stats.group_names, values)) if values is not None else {}
         return [float(found.get(g, np.nan)) for g in recon]
 
     frame = pd.DataFrame({"group": list(recon), "reconciled_force_N": list(recon.values()),
-                          "reconciled_se_N": column(stats.group_se_best_N if stats is not None else None),
-                          "reconciled_se_linearised_N": column(stats.group_se_N if stats is not None else None),
-                          "reconciled_se_sampled_N": column(stats.group_se_sampled_N if stats is not None else None),
-                          "sampled_mean_N": column(stats.group_sampled_mean_N if stats is not None else None),
-                          "bias_estimate_N": column(stats.group_bias_estimate_N if stats is not None else None)})
+                          "reconciled_se_N": column("group_se_best_N"),
+                          "reconciled_se_linearised_N": column("group_se_N"),
+                          "reconciled_se_sampled_N": column("group_se_sampled_N"),
+                          "sampled_mean_N": column("group_sampled_mean_N"),
+                          "bias_estimate_N": column("group_bias_estimate_N")})
     if slack is not None:
         frame["slack_lp_force_N"] = list(group_forces(layout, slack.deformed.strand_force_N).values())
     return frame
