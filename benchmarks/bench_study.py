@@ -114,7 +114,7 @@ def stage_times(spec, n=60):
     t0 = clock()
     measured, cov = measure(ctx, 0.1, seeds)
     t1 = clock()
-    P, R = fit_trials(ctx, measured, cov)
+    P, R, _ = fit_trials(ctx, measured, cov)
     t2 = clock()
     geometry_metrics(ctx, measured, P, R)
     t3 = clock()

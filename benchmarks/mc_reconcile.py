@@ -2,16 +2,20 @@
 
 Each trial: the truth's final landmarks + isotropic Gaussian noise (SD ``sigma`` mm, seeds from one
 SeedSequence), optionally one landmark misread by ``misread`` mm along X; reconciled from the
-truth's poses.  Prints the fraction of converged trials, of p < 0.05 (global test), of trials with
-a suspect landmark (and whether it is the misread one), and for every muscle group the mean
-posterior SE (linearised, and with ``--se-samples`` sampled: solve.reconcile_sampling) against the
-Monte Carlo SD of the reconciled group force (ratio).
+truth's poses (``--upright noisy``: the upright's landmarks get the same noise and its poses are
+fitted, with their covariances in the metric, solve.reconcile_metric; ``noisy-held``: the same
+fitted upright, its error left out of the metric, as before that module).  Prints the fraction of
+converged trials, of p < 0.05 (global test), of trials with a suspect landmark (and whether it is
+the misread one), and for every muscle group the mean posterior SE (linearised, and with
+``--se-samples`` sampled: solve.reconcile_sampling) against the Monte Carlo SD of the reconciled
+group force (ratio).
 
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 20 --misread 2 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --margin-N 0.1   # a truth inside
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --save mc.json  # sampled SEs
-    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --report mc.json  # again
+    .venv/bin/python -m benchmarks.mc_reconcile --report mc.json  # again, from the saved trials
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --upright noisy   # films of both postures
 """
 
 import argparse
@@ -24,6 +28,7 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 from scipy.stats import kstest
 
+from geometry.nodes import body_model, fit_postures
 from geometry.rotations import quaternion_to_matrix
 from solve.chain import CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
@@ -35,6 +40,7 @@ from spinal.subject import load_subject
 ROOT = Path(__file__).resolve().parent.parent
 
 MISREAD_LANDMARK = "L3.SP_tip"
+UPRIGHT_MODES = ("exact", "noisy", "noisy-held")
 _STATE = {}
 
 
@@ -51,6 +57,8 @@ def _setup(margin_N: float = 0.0):
         out[1] = interior_truth(model, problem, out[1], margin_N)
     _STATE.update(model=model, upright=out[0], final=out[1], model_path=lambda final: problem.path(*final),
                   landmarks=model.geometry(*out[1]).landmark_position, margin_N=margin_N,
+                  upright_landmarks=model.geometry(*out[0]).landmark_position,
+                  bodies=body_model(subject.bodies, subject.landmarks),
                   misread=list(model.lp.layout.landmark_names).index(MISREAD_LANDMARK))
 
 
@@ -70,8 +78,21 @@ def interior_truth(model, problem, final, margin_N: float):
     return steps_p[-1], steps_r[-1]
 
 
+def fitted_upright(rng, sigma: float):
+    """The upright's poses fitted to its landmarks + noise (ground bodies held, as in a study) and their
+    (B, 6, 6) covariances (zero for the ground)."""
+    s = _STATE
+    points = s["upright_landmarks"] + rng.normal(0.0, sigma, s["upright_landmarks"].shape)
+    cov = np.broadcast_to(np.eye(3) * sigma ** 2, points.shape + (3,))
+    fit = fit_postures(s["bodies"], points[None], cov[None])
+    positions, rotations, covariance = fit.translation[0].copy(), fit.rotation[0].copy(), fit.covariance[0].copy()
+    ground = s["bodies"].ground
+    positions[ground], rotations[ground], covariance[ground] = s["upright"][0][ground], s["upright"][1][ground], 0.0
+    return (positions, rotations), covariance
+
+
 def trial(args):
-    seed, sigma, misread, max_iterations, margin_N, se_samples = args
+    seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode = args
     if _STATE.get("margin_N") != margin_N:
         _setup(margin_N)
     s = _STATE
@@ -79,9 +100,13 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
+    upright, upright_covariance = s["upright"], None
+    if upright_mode != "exact":                           # drawn after the final's noise: paired with "exact"
+        upright, upright_covariance = fitted_upright(rng, sigma)
+        upright_covariance = upright_covariance if upright_mode == "noisy" else None
     se_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])   # independent of the trial's noise
     options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
-    out = reconcile(s["model"], s["upright"], s["final"], measured, cov, options)
+    out = reconcile(s["model"], upright, s["final"], measured, cov, options, upright_covariance=upright_covariance)
     st = out.statistics
     if st is None:
         return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
@@ -127,7 +152,8 @@ def truth_groups(margin_N: float = 0.0):
 
 def report(rows, args, elapsed):
     ok = [r for r in rows if r["converged"]]
-    print(f"sigma {args.sigma} mm, misread {args.misread} mm, truth margin {args.margin_N} N, {args.trials} trials, "
+    print(f"sigma {args.sigma} mm, misread {args.misread} mm, truth margin {args.margin_N} N, upright "
+          f"{args.upright}, {args.trials} trials, "
           f"{elapsed:.0f} s "
           f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
           f"median steps {np.median([r['steps'] for r in rows]):.0f}")
@@ -198,21 +224,29 @@ def main():
     parser.add_argument("--save", type=Path, default=None, help="write every trial's numbers to this JSON file")
     parser.add_argument("--se-samples", dest="se_samples", type=int, default=0,
                         help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
+    parser.add_argument("--upright", choices=UPRIGHT_MODES, default="exact",
+                        help="exact: the truth's upright; noisy: fitted to noisy landmarks, its error in the metric; "
+                             "noisy-held: the same, its error left out of the metric")
     parser.add_argument("--report", type=Path, default=None,
-                        help="report the trials of an earlier --save (with the same other options) without running")
+                        help="report the trials of an earlier --save (its options are saved with them) without running")
     args = parser.parse_args()
     if args.report:
-        rows = json.loads(args.report.read_text())
-        report(rows, args, float("nan"))
+        saved = json.loads(args.report.read_text())
+        if isinstance(saved, dict):                        # a list: saved before the options were
+            vars(args).update({k: v for k, v in saved["options"].items() if k not in ("report", "save")})
+        report(saved["trials"] if isinstance(saved, dict) else saved, args, float("nan"))
         return
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples) for s in seeds]
+        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples, args.upright)
+                for s in seeds]
         rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
     if args.save:
-        args.save.write_text(json.dumps(rows, indent=1, default=lambda v: np.asarray(v).tolist()) + "\n")
+        options = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+        args.save.write_text(json.dumps({"options": options, "trials": rows}, indent=1,
+                                        default=lambda v: np.asarray(v).tolist()) + "\n")
         print(f"trials -> {args.save}")
 
 

@@ -182,9 +182,25 @@ class NodeSets:
 
     def registered_landmarks(self, measured: np.ndarray, covariance: np.ndarray, posture: int):
         """Readings of measured posture ``posture`` in the upright frame: points (L, 3) mm, covariances."""
-        g = self.registration.rotation[posture]
-        points = (measured - self.registration.translation[posture]) @ g
-        return points, np.swapaxes(g, 0, 1) @ covariance @ g
+        return to_upright_frame(self.registration.rotation[posture], self.registration.translation[posture],
+                                measured, covariance)
+
+
+def to_upright_frame(rotation: np.ndarray, translation: np.ndarray, measured: np.ndarray, covariance: np.ndarray):
+    """Readings (L, 3) mm and covariances (L, 3, 3) mm^2 moved by the inverse of a registration
+    ``measured = G @ upright + g`` (:func:`register_postures`) into the upright frame."""
+    points = (measured - translation) @ rotation
+    return points, np.swapaxes(rotation, 0, 1) @ covariance @ rotation
+
+
+def upright_frame_readings(model: BodyModel, measured: np.ndarray, covariance: np.ndarray):
+    """One posture's readings (L, 3) mm, (L, 3, 3) mm^2 registered on its ground landmarks and moved into
+    the upright frame, as the node sets' poses are; NodeInputError with fewer than 3 ground landmarks."""
+    registration = register_postures(model, measured[None], covariance[None])
+    if registration.n_points[0] < 3:
+        raise NodeInputError("fewer than 3 landmarks read on the ground bodies (sacrum, pelvis); cannot "
+                             "register the posture to the upright frame", kind="no_ground", posture=0, step=None)
+    return to_upright_frame(registration.rotation[0], registration.translation[0], measured, covariance)
 
 
 def _pose_sources(model, mode, fits, measured_steps, prescribed, registration_share=None):

@@ -40,6 +40,7 @@ import scipy.sparse as sp
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
 from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
+from solve.reconcile_metric import effective_metric, upright_transfer
 from solve.reconcile_qp import (
     eliminate,
     equilibrium_multipliers,
@@ -167,15 +168,6 @@ class Reconciliation:
         return self.reconciled - self.measured
 
 
-def whitening(covariance: np.ndarray) -> sp.csr_matrix:
-    """(3N, 3N) block-diagonal S^-1 of (N, 3, 3) landmark covariances (mm^-2)."""
-    inverse = np.linalg.inv(covariance)
-    n = len(covariance)
-    rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=1).reshape(n, 3, 3)
-    cols = np.swapaxes(rows, 1, 2)
-    return sp.csr_matrix((inverse.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
-
-
 def model_decrease(step, df, residual, mapping, weight, damping, options, strand_weight) -> float:
     """Predicted decrease of chi2 (+ effort) by the linearised model, without the damping term."""
     after = residual - mapping @ step
@@ -190,14 +182,17 @@ def violation_l1(missing: np.ndarray, pinned_forces=()) -> float:
 class _Fit:
     """Measurements, model landmarks and the merit of one reconciliation."""
 
-    def __init__(self, problem: ConsistencyProblem, measured, covariance, options: ReconcileOptions):
+    def __init__(self, problem: ConsistencyProblem, measured, covariance, options: ReconcileOptions,
+                 transfer=None, upright_covariance=None):
         self.problem, self.options = problem, options
         landmarks, driver, slots = moving_landmarks(problem)
         usable = np.isfinite(measured[landmarks]).all(axis=1)
         self.landmarks, self.driver, self.slots = landmarks[usable], driver[usable], slots[usable]
         self.measured = measured[self.landmarks]
-        self.covariance = covariance[self.landmarks]
-        self.weight = whitening(self.covariance)
+        shared = None if transfer is None else transfer[self.landmarks]
+        self.weight, self.covariance = effective_metric(covariance[self.landmarks],     # S_eff (reconcile_metric)
+                                                        problem.model.landmark_body[self.landmarks], shared,
+                                                        upright_covariance)
         layout = problem.model.lp.layout
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
@@ -425,7 +420,8 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
 
 
 def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.ndarray, covariance: np.ndarray,
-              options: ReconcileOptions = ReconcileOptions(), progress=None) -> Reconciliation:
+              options: ReconcileOptions = ReconcileOptions(), progress=None,
+              upright_covariance: np.ndarray | None = None) -> Reconciliation:
     """Reconcile a final posture with the deformed-posture equilibrium.
 
     Parameters
@@ -438,6 +434,9 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     covariance : (L, 3, 3) mm^2 (rows of unmeasured landmarks ignored)
     options : :class:`ReconcileOptions`
     progress : None, or called with (done, total) after each of the ``se_samples`` reconciliations
+    upright_covariance : (B, 6, 6) tangent covariance (mm, rad; geometry.pose) of the upright poses,
+        or None (the upright exact). Its share of the final landmarks' residuals enters the metric
+        (:mod:`solve.reconcile_metric`) and, with ``se_samples``, the draws.
 
     Returns
     -------
@@ -454,8 +453,13 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
                              f"found {np.shape(p)} and {np.shape(r)}")
     model.lp.solver.reset()
     problem = ConsistencyProblem(model, options.n_steps, (np.asarray(upright[0], float), np.asarray(upright[1], float)))
-    fit = _Fit(problem, measured, covariance, options)
     positions, rotations = np.asarray(start[0], float), np.asarray(start[1], float)
+    transfer = None
+    if upright_covariance is not None:
+        upright_covariance = checked_pose_covariance(upright_covariance, n_b)
+        final_rotations = problem.path(positions, rotations)[1][-1]
+        transfer = upright_transfer(problem.upright_rotations, final_rotations, model.landmark_body, model.local)
+    fit = _Fit(problem, measured, covariance, options, transfer, upright_covariance)
     first = model.run(*problem.path(positions, rotations), tables=False)
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
@@ -465,22 +469,40 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     out = replace(_finish(fit, *final, scale, tuple(history), pinned), pinned_bars=int(pinned.sum()))
     if options.se_samples and out.statistics is not None:
         out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options,
-                                                          progress))
+                                                          progress, transfer, upright_covariance))
     return out
 
 
+def checked_pose_covariance(covariance, n_bodies: int) -> np.ndarray:
+    """(B, 6, 6) upright pose covariances, or ValueError naming what is wrong."""
+    covariance = np.asarray(covariance, float)
+    if covariance.shape != (n_bodies, 6, 6):
+        raise ValueError(f"upright_covariance: expected ({n_bodies}, 6, 6), found {covariance.shape}")
+    if not np.isfinite(covariance).all():
+        raise ValueError("upright_covariance: expected finite values, found NaN or inf")
+    if not np.allclose(covariance, np.swapaxes(covariance, 1, 2), rtol=1e-9, atol=1e-15):
+        raise ValueError("upright_covariance: expected symmetric 6x6 blocks")
+    return covariance
+
+
 def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,
-                        options: ReconcileOptions, progress=None) -> Statistics:
+                        options: ReconcileOptions, progress=None, transfer=None, upright_covariance=None
+                        ) -> Statistics:
     """``rec.statistics`` with the group SEs over ``options.se_samples`` reconciliations of the measured
-    landmarks plus draws from their covariance, each started from the reconciled posture."""
+    landmarks plus draws from their covariance (with the upright's share ``A xi``, xi drawn from the
+    upright pose covariances, when given), each started from the reconciled posture."""
     single = replace(options, se_samples=0)
     start = (rec.positions[-1], rec.rotations[-1])
 
     def group_forces_of(landmarks):
-        again = reconcile(model, upright, start, landmarks, covariance, single)
+        again = reconcile(model, upright, start, landmarks, covariance, single, upright_covariance=upright_covariance)
         return again.statistics.group_force_N if again.statistics is not None else None
 
-    draws = measurement_draws(covariance, options.se_samples, np.random.default_rng(options.se_seed))
+    rng = np.random.default_rng(options.se_seed)
+    draws = measurement_draws(covariance, options.se_samples, rng)
+    if transfer is not None:
+        xi = measurement_draws(upright_covariance, options.se_samples, rng)[:, model.landmark_body]  # (D, L, 6)
+        draws = draws + np.einsum("lij,dlj->dli", transfer, xi)
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
                    se_converged=spread.converged, group_sampled_mean_N=spread.mean_N)

@@ -45,28 +45,28 @@ class SampledSpread:
 
 
 def measurement_draws(covariance: np.ndarray, samples: int, rng: np.random.Generator) -> np.ndarray:
-    """Gaussian draws with each landmark's own 3x3 covariance.
+    """Gaussian draws with each item's own covariance (a landmark's 3x3, or a pose's 6x6).
 
     Parameters
     ----------
-    covariance : (N, 3, 3) mm^2; rows that are not finite (unmeasured landmarks) give zero draws
+    covariance : (N, k, k), e.g. mm^2; rows that are not finite (unmeasured landmarks) give zero draws
     samples : number of draws B
     rng : the generator (seeded by the caller, so that a reconciliation repeats)
 
     Returns
     -------
-    (B, N, 3) ndarray, mm
+    (B, N, k) ndarray, e.g. mm
     """
     covariance = np.asarray(covariance, float)
-    if covariance.ndim != 3 or covariance.shape[1:] != (3, 3):
-        raise ValueError(f"covariance: expected (N, 3, 3), found {covariance.shape}")
+    if covariance.ndim != 3 or covariance.shape[1] != covariance.shape[2]:
+        raise ValueError(f"covariance: expected (N, k, k), found {covariance.shape}")
     if int(samples) != samples or samples < 0:
         raise ValueError(f"samples: expected a whole number >= 0, found {samples!r}")
     finite = np.isfinite(covariance).all(axis=(1, 2))
     sym = np.where(finite[:, None, None], 0.5 * (covariance + covariance.transpose(0, 2, 1)), 0.0)
     values, vectors = np.linalg.eigh(sym)
     root = vectors * np.sqrt(np.maximum(values, 0.0))[:, None, :]        # root @ root' = covariance
-    unit = rng.standard_normal((int(samples), len(covariance), 3))
+    unit = rng.standard_normal((int(samples),) + covariance.shape[:2])
     return np.einsum("nij,bnj->bni", root, unit)
 
 

@@ -23,16 +23,19 @@ EQUILIBRIUM_TABLES = ("muscle_forces", "muscle_paths", "reactions", "loads", "re
 
 
 def reconcile_posture(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray, measured: np.ndarray,
-                      covariance: np.ndarray, options: ReconcileOptions, progress: bool = False) -> Reconciliation:
+                      covariance: np.ndarray, options: ReconcileOptions, progress: bool = False,
+                      upright_covariance: np.ndarray | None = None) -> Reconciliation:
     """Reconcile the final step of node-set poses (S, B, ...) with the final posture's landmarks (L, 3);
-    ``progress``: a progress bar (on a terminal) over the SE reconciliations."""
+    ``upright_covariance`` (B, 6, 6): the upright poses' (None: exact); ``progress``: a progress bar (on a
+    terminal) over the SE reconciliations."""
     from tqdm import tqdm
 
     options = ReconcileOptions(**{**options.__dict__, "n_steps": len(positions) - 1})
     with tqdm(total=options.se_samples, desc="reconcile: SE fits", unit="fit",
               disable=None if progress and options.se_samples else True) as bar:
         return reconcile(model, (positions[0], rotations[0]), (positions[-1], rotations[-1]), measured, covariance,
-                         options, progress=lambda done, total: bar.update(done - bar.n))
+                         options, progress=lambda done, total: bar.update(done - bar.n),
+                         upright_covariance=upright_covariance)
 
 
 def pose_table(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray) -> pd.DataFrame:
@@ -162,8 +165,9 @@ def write_reconciled(folder: Path, model: CompleteModel, rec: Reconciliation, sl
     (folder / "summary.json").write_text(json.dumps(numbers, indent=2) + "\n", encoding="utf-8")
 
 
-def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
-    """Positions (S, B, 3) and rotations (S, B, 3, 3) of primary.csv, steps 0..n."""
+def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions (S, B, 3) and rotations (S, B, 3, 3) of primary.csv, steps 0..n, and the upright's
+    (step 0) pose covariances (B, 6, 6) (tangent, mm and rad; zero for the bodies not in the file)."""
     from geometry.rotations import quaternion_to_matrix
     from spinal.lp_io import step_poses
     from spinal.nodes_io import PRIMARY_FILE, read_primary
@@ -171,11 +175,28 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
     primary = read_primary(Path(nodes_dir) / PRIMARY_FILE)
     steps = sorted(set(int(s) for s in primary["step"]))
     poses = [step_poses(primary, s, bodies) for s in steps]
-    return np.stack([p for p, _ in poses]), quaternion_to_matrix(np.stack([q for _, q in poses]))
+    return (np.stack([p for p, _ in poses]), quaternion_to_matrix(np.stack([q for _, q in poses])),
+            step_covariance(primary, steps[0], bodies))
+
+
+def step_covariance(primary: pd.DataFrame, step: int, bodies: pd.DataFrame) -> np.ndarray:
+    """(B, 6, 6) pose covariances of one step of primary.csv in bodies.csv order (zero where absent)."""
+    from geometry.nodes import COVARIANCE_COLUMNS
+
+    here = primary[primary["step"] == step].set_index("body")
+    rows, cols = np.triu_indices(6)
+    out = np.zeros((len(bodies), 6, 6))
+    for i, body in enumerate(bodies["body"]):
+        if body in here.index:
+            values = here.loc[body, list(COVARIANCE_COLUMNS)].to_numpy(float)
+            out[i, rows, cols] = out[i, cols, rows] = values
+    return out
 
 
 def final_readings(path, subject, label: str) -> tuple[np.ndarray, np.ndarray]:
-    """Measured landmarks (L, 3) and covariances (L, 3, 3) of one posture of LANDMARKS.csv."""
+    """Measured landmarks (L, 3) and covariances (L, 3, 3) of one posture of LANDMARKS.csv, registered on
+    its sacrum and pelvis landmarks into the upright frame (as ``spinal nodes`` registers its poses)."""
+    from geometry.nodes import NodeInputError, body_model, upright_frame_readings
     from spinal.errors import InputError
     from spinal.landmarks_io import read_landmarks
 
@@ -184,7 +205,13 @@ def final_readings(path, subject, label: str) -> tuple[np.ndarray, np.ndarray]:
         raise InputError(path, f"posture {label!r} not in the file", column="posture",
                          expected="one of " + ", ".join(readings.postures), found=label)
     k = readings.postures.index(label)
-    return readings.measured[k], readings.covariance[k]
+    try:
+        return upright_frame_readings(body_model(subject.bodies, subject.landmarks), readings.measured[k],
+                                      readings.covariance[k])
+    except NodeInputError:
+        raise InputError(path, f"posture {label!r}: fewer than 3 landmarks read on the sacrum and pelvis, so it "
+                         "cannot be registered to the upright frame", column="landmark",
+                         expected="at least 3 ground landmarks", found="fewer") from None
 
 
 def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, config=None, gross_error_sd=None,
@@ -200,11 +227,12 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     settings = chain_settings(run_config) if run_config else ChainSettings()
     options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
                                 se_samples)
-    positions, rotations = nodes_poses(nodes_dir, subject.bodies)
+    positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
     measured, covariance = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
     slack = model.run(positions, rotations, flexion_fraction=1.0, tables=False)
-    rec = reconcile_posture(model, positions, rotations, measured, covariance, options, progress=True)
+    rec = reconcile_posture(model, positions, rotations, measured, covariance, options, progress=True,
+                            upright_covariance=upright_covariance)
     numbers = summary_numbers(model, rec, slack, final)
     with staged_folder(out, "reconcile") as folder:
         write_reconciled(folder, model, rec, slack, final, numbers)

@@ -259,7 +259,8 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     numbers = summary_numbers(result, stereo, nodes_run.summary(), time.perf_counter() - start)
     reconciled = None
     if config.reconcile.enabled:
-        numbers["reconcile"], reconciled = reconcile_run(config, folder, subject, model, positions, rotations, result)
+        numbers["reconcile"], reconciled = reconcile_run(config, folder, subject, model, positions, rotations, result,
+                                                         nodes_run.nodes.covariance[0])
     if record:
         from spinal.run_record import record_run
         record_run(folder / "recording.rrd", subject, stereo, nodes_run, model, positions, rotations, result, numbers,
@@ -268,9 +269,10 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     return numbers
 
 
-def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, rotations, result):
-    """[reconcile]: the final posture reconciled into ``folder/reconciled``; its summary numbers and the
-    Reconciliation."""
+def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, rotations, result,
+                  upright_covariance=None):
+    """[reconcile]: the final posture reconciled into ``folder/reconciled`` (``upright_covariance`` (B, 6, 6):
+    the upright poses'); its summary numbers and the Reconciliation."""
     from spinal.reconciliation import (
         final_readings,
         reconcile_options,
@@ -283,7 +285,7 @@ def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, ro
     label = config.geometry.final_posture
     measured, covariance = final_readings(folder / "landmarks.csv", subject, label)
     rec = reconcile_posture(model, positions, rotations, measured, covariance, reconcile_options(config.reconcile),
-                            progress=True)
+                            progress=True, upright_covariance=upright_covariance)
     numbers = reconcile_numbers(model, rec, result, label)
     write_reconciled(folder / "reconciled", model, rec, result, label, numbers)
     _say(summary_lines(numbers))

@@ -83,11 +83,15 @@ def content_hash(*parts) -> str:
     return digest.hexdigest()[:16]
 
 
+UPRIGHT_METRIC = "upright=effective"      # the upright poses' error in the metric (solve.reconcile_metric)
+
+
 def reconcile_identity(options: ReconcileOptions) -> bytes:
     """The reconciliation's part of a study's identity: the options' repr without the SE-sampling keys
-    (a study never samples, :mod:`spinal.study.session`), so that a study made before they existed resumes."""
+    (a study never samples, :mod:`spinal.study.session`), so that a study made before they existed resumes,
+    and the metric's tag: trials reconciled with the upright held exact in the metric do not mix with these."""
     kept = ", ".join(f"{f.name}={getattr(options, f.name)!r}" for f in fields(options) if not f.name.startswith("se_"))
-    return f"{type(options).__name__}({kept})".encode()
+    return f"{type(options).__name__}({kept}), {UPRIGHT_METRIC}".encode()
 
 
 def build_spec(config, truth_path: Path, final_step: int | None, noise_on: str,

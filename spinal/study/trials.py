@@ -139,20 +139,24 @@ def measure(ctx: TrialContext, sigma_mm: float, seeds) -> tuple[np.ndarray, np.n
     return points.reshape((n,) + shape), covariance.reshape((n,) + shape + (3,))
 
 
-def fit_trials(ctx: TrialContext, measured: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Poses (T, S, B, 3) mm and (T, S, B, 3, 3) of every trial and step, one batched fit.
+def fit_trials(ctx: TrialContext, measured: np.ndarray, covariance: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Poses (T, S, B, 3) mm and (T, S, B, 3, 3) of every trial and step, one batched fit, and their
+    covariances (T, S, B, 6, 6) (tangent, mm and rad).
 
-    The ground bodies keep their true (bodies.csv) poses.
+    The ground bodies keep their true (bodies.csv) poses, with zero covariance.
     """
     n, steps = measured.shape[:2]
     flat = fit_postures(ctx.bodies, measured.reshape((-1,) + measured.shape[2:]),
                         covariance.reshape((-1,) + covariance.shape[2:]))
     positions = flat.translation.reshape(n, steps, -1, 3).copy()
     rotations = flat.rotation.reshape(n, steps, -1, 3, 3).copy()
+    pose_covariance = flat.covariance.reshape(n, steps, -1, 6, 6).copy()
     g = ctx.ground
     positions[:, :, g] = ctx.spec.truth_positions[:, g]
     rotations[:, :, g] = ctx.spec.truth_rotations[:, g]
-    return positions, rotations
+    pose_covariance[:, :, g] = 0.0
+    return positions, rotations, pose_covariance
 
 
 def geometry_metrics(ctx: TrialContext, measured, positions, rotations) -> dict[str, np.ndarray]:
@@ -312,7 +316,7 @@ def start_basis(ctx: TrialContext, sigma_mm: float) -> None:
     if sigma_mm not in ctx.deformed_start:
         solver.pinned = ctx.deformed_start.setdefault("truth", solver.pinned)
         measured, covariance = measure(ctx, sigma_mm, [reference_seed(sigma_mm)])
-        positions, rotations = fit_trials(ctx, measured, covariance)
+        positions, rotations, _ = fit_trials(ctx, measured, covariance)
         result = ctx.model.run(positions[0], rotations[0], ctx.spec.flexion_fraction, tables=False)
         if result.deformed.status == "optimal":
             solver.pin()
@@ -326,7 +330,7 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
     start_basis(ctx, sigma_mm)
     trials, seeds = list(trials), list(seeds)
     measured, covariance = measure(ctx, sigma_mm, seeds)
-    positions, rotations = fit_trials(ctx, measured, covariance)
+    positions, rotations, pose_covariance = fit_trials(ctx, measured, covariance)
     geometry = geometry_metrics(ctx, measured, positions, rotations)
     rows = []
     for t, trial in enumerate(trials):
@@ -337,17 +341,19 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
         row |= closure_metrics(ctx, sigma_mm, positions[t], rotations[t], result)
         row |= {k: float(v[t]) for k, v in geometry.items()} | chain
         if spec.reconcile is not None:
-            row |= reconciled_metrics(ctx, positions[t], rotations[t], measured[t], covariance[t])
+            row |= reconciled_metrics(ctx, positions[t], rotations[t], measured[t], covariance[t],
+                                      pose_covariance[t, 0])
         rows.append(row)
     return rows
 
 
-def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance) -> dict:
+def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance, upright_covariance) -> dict:
     """The reconciled columns of one trial (:mod:`spinal.study.reconciled`).
 
     positions : (S, B, 3) mm, rotations : (S, B, 3, 3): the trial's fitted poses (step 0 held, the
     last step the start); measured : (S, L, 3) mm and covariance : (S, L, 3, 3) mm^2: its noisy
-    landmarks, of which the final posture's are reconciled. The reconciliation is
+    landmarks, of which the final posture's are reconciled; upright_covariance : (B, 6, 6) the
+    fitted upright poses' (their share enters the metric, solve.reconcile_metric). The reconciliation is
     :func:`spinal.reconciliation.reconcile_posture` (``solve.reconcile.reconcile``) on the worker's
     own model (``reconcile`` restarts its solver cold), with one BLAS thread: the outcome of a
     reconciliation near its convergence test can change with the rounding of a multi-threaded BLAS
@@ -358,7 +364,7 @@ def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covari
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):
         rec = reconcile_posture(ctx.reconcile_model, positions, rotations, measured[-1], covariance[-1],
-                                ctx.spec.reconcile)
+                                ctx.spec.reconcile, upright_covariance=upright_covariance)
     forces = force_error_metrics(ctx, rec.strand_force_N if rec.converged else None)
     return reconciliation_columns(rec, forces, ctx.group_names)
 
@@ -368,7 +374,7 @@ def sampled_trial(spec: StudySpec, sigma_mm: float, seed: np.random.SeedSequence
     ctx = worker_context(spec)
     start_basis(ctx, sigma_mm)
     measured, covariance = measure(ctx, sigma_mm, [seed])
-    positions, rotations = fit_trials(ctx, measured, covariance)
+    positions, rotations, _ = fit_trials(ctx, measured, covariance)
     return measured[0], positions[0], rotations[0], ctx.model.run(positions[0], rotations[0],
                                                                   spec.flexion_fraction, tables=False)
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from solve.reconcile import ReconcileOptions, reconcile, whitening
+from solve.reconcile import ReconcileOptions, reconcile
+from solve.reconcile_metric import whitening
 from tests.reconcile.conftest import isotropic, truth_poses
 
 

@@ -109,3 +109,33 @@ def test_config_section_is_validated(tmp_path):
         (tmp_path / "bad3.toml").write_text(text + f"\n[reconcile]\nse_samples = {value}\n")
         with pytest.raises(InputError, match=f"reconcile.se_samples.*{problem}|{problem}.*reconcile.se_samples"):
             load_config(tmp_path / "bad3.toml")
+
+
+def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
+    """The final films see the whole patient 4 mm and 1 degree away from the upright's: the readings are
+    registered on the sacrum and pelvis (as ``spinal nodes`` registers the poses), so the truth comes back.
+    Unregistered, this reconciliation adjusted landmarks by up to 9 mm (chi2 31718 on 837 dof)."""
+    from geometry.rotations import rotvec_to_matrix
+
+    frame = pd.read_csv(exact / "landmarks.csv")
+    frame[list(COVARIANCE)] = frame[list(COVARIANCE)].astype(float)
+    final = frame["posture"] == "small.1"
+    turn, shift = rotvec_to_matrix(np.radians([1.0, 0.5, -0.7])), np.array([3.0, -2.0, 4.0])
+    columns = ["X_mm", "Y_mm", "Z_mm"]
+    frame.loc[final, columns] = frame.loc[final, columns].to_numpy() @ turn.T + shift
+    names = [("XX", 0, 0), ("XY", 0, 1), ("XZ", 0, 2), ("YY", 1, 1), ("YZ", 1, 2), ("ZZ", 2, 2)]
+    cov = np.zeros((int(final.sum()), 3, 3))
+    for name, i, j in names:
+        cov[:, i, j] = cov[:, j, i] = frame.loc[final, f"cov_{name}_mm2"]
+    cov = turn @ cov @ turn.T
+    for name, i, j in names:
+        frame.loc[final, f"cov_{name}_mm2"] = cov[:, i, j]
+    frame.to_csv(tmp_path / "moved.csv", index=False, float_format="%.17g")
+    assert main(["nodes", str(tmp_path / "moved.csv"), "--subject", str(SAMPLE), "--upright", "small.0",
+                 "--final", "small.1", "-o", str(tmp_path / "nodes")]) == 0
+    out = tmp_path / "reconciled"
+    assert main(["reconcile", str(tmp_path / "nodes"), str(tmp_path / "moved.csv"), "--subject", str(SAMPLE),
+                 "--final", "small.1", "--config", str(SAMPLE / "consistent" / "run_small.toml"), "--se-samples", "0",
+                 "-o", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "converged" and max(summary["largest_adjustments_mm"].values()) < 1e-6

@@ -108,8 +108,8 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
         seen.update(measured=measured.copy(), draws=draws.shape)
         return real_spread(group_forces_of, measured, draws, n_groups, progress)
 
-    def inner(model, upright, start, landmarks, covariance, options, progress=None):
-        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress)
+    def inner(model, upright, start, landmarks, covariance, options, progress=None, **keywords):
+        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress, **keywords)
         if options.se_samples == 0:                                   # a draw
             starts.append(start[0].copy())
             drawn.append(out.statistics.group_force_N)
@@ -142,8 +142,8 @@ def test_too_few_converged_draws_fall_back_to_the_linearised_ses(model, noisy_sm
     real_reconcile = reconcile_module.reconcile
     calls = []
 
-    def failing(model, upright, start, landmarks, covariance, options, progress=None):
-        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress)
+    def failing(model, upright, start, landmarks, covariance, options, progress=None, **keywords):
+        out = real_reconcile(model, upright, start, landmarks, covariance, options, progress, **keywords)
         if options.se_samples == 0:
             calls.append(1)
             if len(calls) > 1:                                         # only the first draw converges

@@ -63,11 +63,12 @@ def test_options_come_from_the_reconcile_section_with_the_command_line_over_it()
 
 
 def test_the_se_sampling_keys_are_not_part_of_the_study_identity():
-    """A study never samples SEs; its identity is the options' repr as it was before those keys existed."""
+    """A study never samples SEs; its identity is the options' repr without those keys, tagged with the
+    metric (the upright's error in it), so that trials reconciled with the upright exact do not mix in."""
     from spinal.study.spec import reconcile_identity
 
     assert reconcile_identity(ReconcileOptions()).decode() == repr(ReconcileOptions()).replace(
-        ", se_samples=0, se_seed=0", "")
+        ", se_samples=0, se_seed=0", "") + ", upright=effective"
     assert reconcile_identity(ReconcileOptions(se_samples=20, se_seed=3)) == reconcile_identity(ReconcileOptions())
     assert reconcile_identity(ReconcileOptions(max_iterations=7)) != reconcile_identity(ReconcileOptions())
 
