@@ -37,6 +37,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
+from geometry.rotations import rotvec_to_matrix
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
 from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
@@ -469,7 +470,7 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     out = replace(_finish(fit, *final, scale, tuple(history), pinned), pinned_bars=int(pinned.sum()))
     if options.se_samples and out.statistics is not None:
         out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options,
-                                                          progress, transfer, upright_covariance))
+                                                          progress, upright_covariance))
     return out
 
 
@@ -486,26 +487,35 @@ def checked_pose_covariance(covariance, n_bodies: int) -> np.ndarray:
 
 
 def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,
-                        options: ReconcileOptions, progress=None, transfer=None, upright_covariance=None
-                        ) -> Statistics:
+                        options: ReconcileOptions, progress=None, upright_covariance=None) -> Statistics:
     """``rec.statistics`` with the group SEs over ``options.se_samples`` reconciliations of the measured
-    landmarks plus draws from their covariance (with the upright's share ``A xi``, xi drawn from the
-    upright pose covariances, when given), each started from the reconciled posture."""
+    landmarks plus draws from their covariance, each started from the reconciled posture; with
+    ``upright_covariance``, each from the upright poses moved by a draw from it too (the upright is
+    data as well: through the upright LP's reactions it moves the forces in a way the metric's
+    transported share does not carry)."""
     single = replace(options, se_samples=0)
     start = (rec.positions[-1], rec.rotations[-1])
-
-    def group_forces_of(landmarks):
-        again = reconcile(model, upright, start, landmarks, covariance, single, upright_covariance=upright_covariance)
-        return again.statistics.group_force_N if again.statistics is not None else None
-
     rng = np.random.default_rng(options.se_seed)
     draws = measurement_draws(covariance, options.se_samples, rng)
-    if transfer is not None:
-        xi = measurement_draws(upright_covariance, options.se_samples, rng)[:, model.landmark_body]  # (D, L, 6)
-        draws = draws + np.einsum("lij,dlj->dli", transfer, xi)
+    uprights = [upright] * len(draws)
+    if upright_covariance is not None:
+        uprights = [moved_poses(upright, xi) for xi in measurement_draws(upright_covariance, len(draws), rng)]
+
+    def group_forces_of(landmarks, k):
+        again = reconcile(model, uprights[k], start, landmarks, covariance, single,
+                          upright_covariance=upright_covariance)
+        return again.statistics.group_force_N if again.statistics is not None else None
+
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
                    se_converged=spread.converged, group_sampled_mean_N=spread.mean_N)
+
+
+def moved_poses(poses: tuple, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (positions (B, 3) mm, rotations (B, 3, 3)) moved by tangent errors xi (B, 6): t + dt,
+    exp([dtheta]x) R (world frame, geometry.pose)."""
+    positions, rotations = poses
+    return np.asarray(positions) + xi[:, :3], rotvec_to_matrix(xi[:, 3:]) @ np.asarray(rotations)
 
 
 def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0):

@@ -70,13 +70,13 @@ def measurement_draws(covariance: np.ndarray, samples: int, rng: np.random.Gener
     return np.einsum("nij,bnj->bni", root, unit)
 
 
-def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], measured: np.ndarray,
+def sampled_spread(group_forces_of: Callable[[np.ndarray, int], np.ndarray | None], measured: np.ndarray,
                    draws: np.ndarray, n_groups: int, progress: Callable[[int, int], None] | None = None
                    ) -> SampledSpread:
     """SD of the group forces over the reconciliations of ``measured + draw``.
 
-    group_forces_of : reconciles one set of landmarks (N, 3) mm; returns the (G,) group forces (N),
-        or None when that reconciliation did not converge
+    group_forces_of : reconciles one set of landmarks (N, 3) mm, the k-th draw's; returns the (G,) group
+        forces (N), or None when that reconciliation did not converge
     measured : (N, 3) mm, the measured landmarks (NaN rows stay NaN)
     draws : (B, N, 3) mm, from :func:`measurement_draws`
     n_groups : G
@@ -87,7 +87,7 @@ def sampled_spread(group_forces_of: Callable[[np.ndarray], np.ndarray | None], m
         raise ValueError(f"draws: expected (B, {measured.shape[0]}, 3), found {draws.shape}")
     found = []
     for k, draw in enumerate(draws):
-        found.append(group_forces_of(measured + draw))
+        found.append(group_forces_of(measured + draw, k))
         if progress is not None:
             progress(k + 1, len(draws))
     stacked = np.array([f for f in found if f is not None], float).reshape(-1, n_groups)

@@ -1,5 +1,7 @@
 """The upright's error in the reconciliation's metric (solve.reconcile_metric)."""
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -91,7 +93,8 @@ def test_upright_covariance_is_checked(model, subject, bad, words):
 
 def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypatch):
     """The truth's exact final landmarks from a perturbed upright: with its covariance in the metric the
-    chi-square is smaller, and the SE draws carry the transported upright errors (same seed)."""
+    chi-square is smaller; the SE draws keep the landmarks' own draws and start each reconciliation from
+    the upright moved by a draw from its covariance (same seed)."""
     upright, final = truth_poses(subject, "consistent_small", 0), truth_poses(subject, "consistent_small", 1)
     exact = model.geometry(*final).landmark_position
     cov = isotropic(len(exact), 0.1 ** 2)
@@ -99,21 +102,32 @@ def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypa
     pose_cov = np.where(np.abs(xi[:, :, None]) > 0, np.eye(6) * np.r_[np.full(3, 0.03 ** 2), np.full(3, 3e-4 ** 2)],
                         0.0)
     new_upright, _ = transported(upright, final, xi)
-    seen = {}
+    seen, uprights = [], []
+    real_reconcile = reconcile_module.reconcile
+
+    def inner(model, upright, start, landmarks, covariance, options, progress=None, **keywords):
+        if options.se_samples == 0:                                      # a draw: record its upright only
+            uprights.append(upright)
+            return SimpleNamespace(statistics=None)
+        return real_reconcile(model, upright, start, landmarks, covariance, options, progress, **keywords)
 
     def spy(group_forces_of, measured, draws, n_groups, progress=None):
-        seen[len(seen)] = draws
+        seen.append(draws)
+        group_forces_of(measured + draws[1], 1)
         return SampledSpread(np.ones(n_groups), np.zeros(n_groups), np.zeros((2, n_groups)), len(draws), len(draws))
 
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
+    monkeypatch.setattr(reconcile_module, "reconcile", inner)
     options = ReconcileOptions(se_samples=2, se_seed=5)
-    held = reconcile(model, new_upright, final, exact, cov, options)
-    shared = reconcile(model, new_upright, final, exact, cov, options, upright_covariance=pose_cov)
+    held = real_reconcile(model, new_upright, final, exact, cov, options)
+    shared = real_reconcile(model, new_upright, final, exact, cov, options, upright_covariance=pose_cov)
     assert held.converged and shared.converged
     assert shared.statistics.chi2 < 0.5 * held.statistics.chi2
     rng = np.random.default_rng(5)
-    measurement_draws(cov, 2, rng)                                   # the landmarks' own draws come first
-    pose_draws = measurement_draws(pose_cov, 2, rng)[:, model.landmark_body]
-    final_rotations = ConsistencyProblem(model, 1, new_upright).path(*final)[1][-1]     # the head rides
-    transfer = upright_transfer(new_upright[1], final_rotations, model.landmark_body, model.local)
-    assert np.allclose(seen[1] - seen[0], np.einsum("lij,dlj->dli", transfer, pose_draws))
+    assert np.array_equal(seen[1], measurement_draws(cov, 2, rng))          # the landmarks' own draws first
+    xi_drawn = measurement_draws(pose_cov, 2, rng)[1]
+    assert len(uprights) == 2 and np.array_equal(seen[0], seen[1])        # one draw recorded per run
+    assert np.array_equal(uprights[0][0], new_upright[0])                 # held: the upright as given
+    assert np.allclose(uprights[-1][0], new_upright[0] + xi_drawn[:, :3], rtol=0, atol=1e-12)
+    assert np.allclose(uprights[-1][1], rotvec_to_matrix(xi_drawn[:, 3:]) @ new_upright[1], rtol=0, atol=1e-12)
+    assert np.abs(xi_drawn).max() > 0

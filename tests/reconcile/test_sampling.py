@@ -40,15 +40,16 @@ def test_spread_counts_failed_draws_and_needs_two():
     draws = np.arange(12.0).reshape(4, 1, 3)
     calls = []
 
-    def forces(y):
+    def forces(y, k):
         calls.append(y.copy())
+        assert k == len(calls) - 1                                            # the draw's index
         return None if y[0, 0] == 4.0 else np.array([y.sum(), 0.0])
 
     spread = sampled_spread(forces, measured + 1.0, draws, 2)
     assert spread.draws == 4 and spread.converged == 3 and spread.forces_N.shape == (3, 2)
     assert np.allclose(calls[1], 1.0 + draws[1])                             # measured + draw
     assert np.isclose(spread.se_N[0], np.std([6.0, 24.0, 33.0], ddof=1)) and spread.se_N[1] == 0.0   # draw 1 failed
-    none = sampled_spread(lambda y: None, measured, draws, 2)
+    none = sampled_spread(lambda y, k: None, measured, draws, 2)
     assert none.converged == 0 and np.isnan(none.se_N).all() and none.se_N.shape == (2,)
 
 
@@ -59,7 +60,7 @@ def test_linear_projection_reproduces_the_linearised_posterior():
     projection = basis @ basis.T                                   # onto the feasible plane
     weights = np.array([1.0, -2.0, 0.5, 0.0, 3.0, 1.0])
     cov = isotropic(2, 0.3)
-    spread = sampled_spread(lambda y: np.array([weights @ projection @ y.ravel()]), np.zeros((2, 3)),
+    spread = sampled_spread(lambda y, k: np.array([weights @ projection @ y.ravel()]), np.zeros((2, 3)),
                             measurement_draws(cov, 20000, rng), 1)
     exact = np.sqrt(weights @ projection @ (0.09 * np.eye(6)) @ projection.T @ weights)
     assert spread.se_N[0] == pytest.approx(exact, rel=0.02)         # 20000 draws: SE of an SD about 0.5 %
@@ -74,7 +75,7 @@ def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
     cov = isotropic(2, 1.0)
     data = rng.standard_normal((400, 2, 3))                        # 400 data sets around the truth 0
     estimate = np.maximum(data, 0.0).sum(axis=(1, 2))
-    spreads = [sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), y, measurement_draws(cov, 200, rng), 1)
+    spreads = [sampled_spread(lambda y, k: np.array([np.maximum(y, 0.0).sum()]), y, measurement_draws(cov, 200, rng), 1)
                for y in data]
     mean_se = np.mean([spread.se_N[0] for spread in spreads])
     assert 0.9 < mean_se / estimate.std(ddof=1) < 1.1
@@ -84,7 +85,7 @@ def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
     assert extrapolated == pytest.approx(estimate.mean(), rel=0.1)
     fixed_set = np.sqrt((data > 0).sum(axis=(1, 2))).mean()        # the linearised SE on each data set's face
     assert fixed_set / estimate.std(ddof=1) > 1.1
-    around_fitted = np.mean([sampled_spread(lambda y: np.array([np.maximum(y, 0.0).sum()]), np.maximum(y, 0.0),
+    around_fitted = np.mean([sampled_spread(lambda y, k: np.array([np.maximum(y, 0.0).sum()]), np.maximum(y, 0.0),
                                             measurement_draws(cov, 200, rng), 1).se_N[0] for y in data])
     assert around_fitted / estimate.std(ddof=1) > 1.1
 
