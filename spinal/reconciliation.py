@@ -180,16 +180,25 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
 
 
 def step_covariance(primary: pd.DataFrame, step: int, bodies: pd.DataFrame) -> np.ndarray:
-    """(B, 6, 6) pose covariances of one step of primary.csv in bodies.csv order (zero where absent)."""
+    """(B, 6, 6) pose covariances of one step of primary.csv in bodies.csv order (zero where absent);
+    InputError naming the row of one that is not positive semi-definite."""
     from geometry.nodes import COVARIANCE_COLUMNS
+    from spinal.tables import row_error
 
-    here = primary[primary["step"] == step].set_index("body")
+    position = {body: i for i, body in enumerate(bodies["body"])}
     rows, cols = np.triu_indices(6)
     out = np.zeros((len(bodies), 6, 6))
-    for i, body in enumerate(bodies["body"]):
-        if body in here.index:
-            values = here.loc[body, list(COVARIANCE_COLUMNS)].to_numpy(float)
-            out[i, rows, cols] = out[i, cols, rows] = values
+    for index in np.flatnonzero((primary["step"] == step).to_numpy()):
+        body = primary["body"].iloc[index]
+        if body not in position:
+            continue
+        block = np.zeros((6, 6))
+        block[rows, cols] = block[cols, rows] = primary[list(COVARIANCE_COLUMNS)].iloc[index].to_numpy(float)
+        smallest = np.linalg.eigvalsh(block)[0]
+        if smallest < -1e-9 * max(np.abs(block).max(), 1e-300):
+            raise row_error(primary, int(index), "cov_* (the 21 terms)", f"the pose covariance of {body} is not "
+                            "positive semi-definite", expected="eigenvalues >= 0", found=f"{smallest:.3g}")
+        out[position[body]] = block
     return out
 
 

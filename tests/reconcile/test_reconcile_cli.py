@@ -139,3 +139,32 @@ def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
                  "-o", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "converged" and max(summary["largest_adjustments_mm"].values()) < 1e-6
+
+
+def _reconcile_args(nodes, landmarks, out):
+    return ["reconcile", str(nodes), str(landmarks), "--subject", str(SAMPLE), "--final", "small.1",
+            "--se-samples", "0", "-o", str(out)]
+
+
+def test_a_pose_covariance_that_is_not_positive_semidefinite_is_one_line_error(exact, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    primary = pd.read_csv(tmp_path / "nodes" / "primary.csv")
+    row = int(np.flatnonzero((primary["step"] == 0) & (primary["body"] == "L3"))[0])
+    primary.loc[row, "cov_tx_tx_mm2"] = -1.0
+    primary.to_csv(tmp_path / "nodes" / "primary.csv", index=False, float_format="%.17g")
+    code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "primary.csv" in err and f"row {row + 1}" in err
+    assert "L3" in err and "positive semi-definite" in err and not (tmp_path / "out").exists()
+
+
+def test_a_final_posture_without_ground_landmarks_is_one_line_error(exact, tmp_path, capsys):
+    frame = pd.read_csv(exact / "landmarks.csv")
+    ground = frame["landmark"].str.startswith(("sacrum.", "pelvis.")) & (frame["posture"] == "small.1")
+    frame[~ground].to_csv(tmp_path / "landmarks.csv", index=False, float_format="%.17g")
+    code = main(_reconcile_args(exact / "nodes", tmp_path / "landmarks.csv", tmp_path / "out"))
+    err = capsys.readouterr().err.strip()
+    assert ground.sum() >= 3 and code == 2 and len(err.splitlines()) == 1
+    assert "landmarks.csv" in err and "small.1" in err and "sacrum" in err and not (tmp_path / "out").exists()
