@@ -437,7 +437,8 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     progress : None, or called with (done, total) after each of the ``se_samples`` reconciliations
     upright_covariance : (B, 6, 6) tangent covariance (mm, rad; geometry.pose) of the upright poses,
         or None (the upright exact). Its share of the final landmarks' residuals enters the metric
-        (:mod:`solve.reconcile_metric`) and, with ``se_samples``, the draws.
+        (:mod:`solve.reconcile_metric`; the transfer evaluated once, at ``start``: a first-order
+        metric, fixed during the iteration) and, with ``se_samples``, the draws move the upright.
 
     Returns
     -------
@@ -481,8 +482,17 @@ def checked_pose_covariance(covariance, n_bodies: int) -> np.ndarray:
         raise ValueError(f"upright_covariance: expected ({n_bodies}, 6, 6), found {covariance.shape}")
     if not np.isfinite(covariance).all():
         raise ValueError("upright_covariance: expected finite values, found NaN or inf")
-    if not np.allclose(covariance, np.swapaxes(covariance, 1, 2), rtol=1e-9, atol=1e-15):
-        raise ValueError("upright_covariance: expected symmetric 6x6 blocks")
+    asymmetry = np.abs(covariance - np.swapaxes(covariance, 1, 2)).max(axis=(1, 2))
+    if np.any(asymmetry > 1e-9 * np.abs(covariance).max(axis=(1, 2)) + 1e-15):
+        b = int(np.argmax(asymmetry))
+        raise ValueError(f"upright_covariance: expected symmetric 6x6 blocks, found body {b} asymmetric by "
+                         f"{asymmetry[b]:.3g}")
+    smallest = np.linalg.eigvalsh(covariance)[:, 0]
+    negative = smallest < -1e-9 * np.abs(covariance).max(axis=(1, 2))
+    if negative.any():
+        b = int(np.flatnonzero(negative)[0])
+        raise ValueError(f"upright_covariance: expected positive semi-definite 6x6 blocks, found body {b} "
+                         f"with eigenvalue {smallest[b]:.3g}")
     return covariance
 
 

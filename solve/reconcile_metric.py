@@ -18,12 +18,14 @@ The measurements' residuals therefore have the covariance
 the "effective variance" treatment of an error in a variable held fixed (errors-in-variables;
 Narasimhan & Jordache 2000, ch. 3: unmeasured quantities eliminated into the covariance of the
 measurements). Without it the chi-square of a reconciliation from films counts the upright's
-error as the final's (p < 0.05 in 14 of 20 trials of a 0.1 mm study, docs/reconcile.md). Left
+error as the final's (p < 0.05 in 37-41 of 100 Monte Carlo trials, docs/reconcile.md). Left
 out: the registration of each posture onto the sacrum and pelvis (its error is common to every
 body of a posture; the per-body pose covariances of the nodes carry its share but not the
-correlation between bodies), and the second-order terms (the muscles' lines of action and the
-loads' arms move with the absolute posture, and the discs' response to a changed reference is
-exact only for small deformations).
+correlation between bodies; the final posture's own registration error is not in S), and the part
+of the upright's effect on the equations that the transported motion does not carry (2.5-4.2 % of
+it on the small truth, tests/reconcile/test_metric.py: the muscles' lines of action and the upright
+LP's reactions see the absolute posture, and the discs' response to a moved reference is the same
+only for small deformations).
 """
 
 from __future__ import annotations

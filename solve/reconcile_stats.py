@@ -2,7 +2,8 @@
 
 Linearised at the solution with the active set of the forces fixed (the strands the deformed LP
 uses, the coupling rows that hold as equalities): unknowns z = (dx, dF_active), constraints
-``K z = 0`` with ``K = [[J, -A_active], [0, C_active]]``, measurements ``y = G dx + e``, e ~ N(0, S).
+``K z = 0`` with ``K = [[J, -A_active], [0, C_active]]``, measurements ``y = G dx + e``, e ~ N(0, S)
+(S: the reconciliation's metric covariance, with the upright's share where given, solve.reconcile_metric).
 With Z a basis of the null space of K (Narasimhan & Jordache 2000, ch. 3):
 
 * posterior covariance of z: ``Z (Z' G' S^-1 G Z)^+ Z'`` (directions the films do not see count as
@@ -140,7 +141,7 @@ def reconciliation_statistics(fit, positions, rotations, forces, jacobian, stran
     chi2 = float(residual @ (fit.weight @ residual))
     dof = int(len(residual) - rank)
     cov_x = cov[:n, :n]
-    measured_var = np.diagonal(fit.covariance, axis1=1, axis2=2).reshape(-1)     # diag of S
+    measured_var = np.diagonal(fit.covariance, axis1=1, axis2=2).reshape(-1)     # diag of S (S_eff's blocks)
     fitted_var = np.einsum("ij,ij->i", mapping @ cov_x, mapping)                 # diag of G Cov(dx) G'
     sd = np.sqrt(np.maximum(measured_var - fitted_var, 1e-300)).reshape(-1, 3)
     normalised = -residual.reshape(-1, 3) / sd

@@ -179,6 +179,9 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
             step_covariance(primary, steps[0], bodies))
 
 
+_DIAGONAL = [int(k) for k in np.flatnonzero(np.equal(*np.triu_indices(6)))]   # cov_tx_tx .. cov_rz_rz
+
+
 def step_covariance(primary: pd.DataFrame, step: int, bodies: pd.DataFrame) -> np.ndarray:
     """(B, 6, 6) pose covariances of one step of primary.csv in bodies.csv order (zero where absent);
     InputError naming the row of one that is not positive semi-definite."""
@@ -194,10 +197,11 @@ def step_covariance(primary: pd.DataFrame, step: int, bodies: pd.DataFrame) -> n
             continue
         block = np.zeros((6, 6))
         block[rows, cols] = block[cols, rows] = primary[list(COVARIANCE_COLUMNS)].iloc[index].to_numpy(float)
-        smallest = np.linalg.eigvalsh(block)[0]
-        if smallest < -1e-9 * max(np.abs(block).max(), 1e-300):
-            raise row_error(primary, int(index), "cov_* (the 21 terms)", f"the pose covariance of {body} is not "
-                            "positive semi-definite", expected="eigenvalues >= 0", found=f"{smallest:.3g}")
+        values, vectors = np.linalg.eigh(block)
+        if values[0] < -1e-9 * max(np.abs(block).max(), 1e-300):
+            column = COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vectors[:, 0])))]]  # the term most involved
+            raise row_error(primary, int(index), column, f"the pose covariance of {body} is not positive "
+                            "semi-definite", expected="eigenvalues >= 0", found=f"smallest {values[0]:.3g}")
         out[position[body]] = block
     return out
 
@@ -207,20 +211,22 @@ def final_readings(path, subject, label: str) -> tuple[np.ndarray, np.ndarray]:
     its sacrum and pelvis landmarks into the upright frame (as ``spinal nodes`` registers its poses)."""
     from geometry.nodes import NodeInputError, body_model, upright_frame_readings
     from spinal.errors import InputError
-    from spinal.landmarks_io import read_landmarks
+    from spinal.landmarks_io import read_landmarks, readings_error
 
     readings = read_landmarks(path, list(subject.landmarks["landmark"]))
     if label not in readings.postures:
         raise InputError(path, f"posture {label!r} not in the file", column="posture",
                          expected="one of " + ", ".join(readings.postures), found=label)
     k = readings.postures.index(label)
+    bodies = body_model(subject.bodies, subject.landmarks)
     try:
-        return upright_frame_readings(body_model(subject.bodies, subject.landmarks), readings.measured[k],
-                                      readings.covariance[k])
+        return upright_frame_readings(bodies, readings.measured[k], readings.covariance[k])
     except NodeInputError:
-        raise InputError(path, f"posture {label!r}: fewer than 3 landmarks read on the sacrum and pelvis, so it "
-                         "cannot be registered to the upright frame", column="landmark",
-                         expected="at least 3 ground landmarks", found="fewer") from None
+        ground = bodies.ground[bodies.landmark_body]
+        read = int(np.isfinite(readings.measured[k][ground]).all(axis=1).sum())
+        raise readings_error(readings, k, None, "landmark", f"posture {label!r} cannot be registered to the "
+                             "upright frame on its sacrum and pelvis landmarks", expected="at least 3 read",
+                             found=read) from None
 
 
 def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, config=None, gross_error_sd=None,

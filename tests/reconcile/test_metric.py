@@ -48,17 +48,24 @@ def test_transfer_is_the_landmarks_motion_with_the_upright(model, subject):
 def test_the_equilibrium_follows_the_upright(model, subject):
     """The basis of the metric: the final posture moved with an upright error nearly balances as the
     truth did (the discs and bars see each body's motion relative to its upright pose), while the
-    upright error alone breaks the equilibrium; measured: 2.5 % of it remains (the muscles' lines and
-    the upright reactions see the absolute posture)."""
+    upright error alone breaks the equilibrium; 2.5-4.2 % of it remains over these errors (the muscles'
+    lines and the upright reactions see the absolute posture). Moving the final poses by the same world
+    motion instead (F' = E F, right only for R_F = R_U) leaves more."""
     upright, final = truth_poses(subject, "consistent_small", 0), truth_poses(subject, "consistent_small", 1)
     problem = ConsistencyProblem(model, 1, upright)
     forces = model.run(*problem.path(*final), tables=False).deformed.strand_force_N
     base = problem.missing(*final, forces)
-    new_upright, moved = transported(upright, final, small_errors(model, 1e-3))
-    shifted = ConsistencyProblem(model, 1, new_upright)
-    alone = np.abs(shifted.missing(*final, forces) - base).max()
-    following = np.abs(shifted.missing(*moved, forces) - base).max()
-    assert alone > 1.0 and following < 0.05 * alone
+    left, world = [], []
+    for seed in (1, 2, 3):
+        xi = small_errors(model, 1e-3, seed)
+        new_upright, moved = transported(upright, final, xi)
+        shifted = ConsistencyProblem(model, 1, new_upright)
+        alone = np.abs(shifted.missing(*final, forces) - base).max()
+        same_world = (final[0] + xi[:, :3], rotvec_to_matrix(xi[:, 3:]) @ final[1])
+        left.append(np.abs(shifted.missing(*moved, forces) - base).max() / alone)
+        world.append(np.abs(shifted.missing(*same_world, forces) - base).max() / alone)
+        assert alone > 1.0
+    assert max(left) < 0.05 and np.mean(left) < 0.8 * np.mean(world), (left, world)
 
 
 def test_effective_metric_inverts_the_covariance_with_the_upright_share():
@@ -83,7 +90,8 @@ def test_effective_metric_inverts_the_covariance_with_the_upright_share():
 
 @pytest.mark.parametrize("bad, words", [(np.zeros((3, 6, 6)), "expected (20, 6, 6), found (3, 6, 6)"),
                                         (np.full((20, 6, 6), np.nan), "finite"),
-                                        (np.triu(np.ones((20, 6, 6))), "symmetric")])
+                                        (np.triu(np.ones((20, 6, 6))), "symmetric 6x6 blocks, found body 0"),
+                                        (np.tile(-np.eye(6), (20, 1, 1)), "positive semi-definite")])
 def test_upright_covariance_is_checked(model, subject, bad, words):
     upright, final = truth_poses(subject, "consistent_small", 0), truth_poses(subject, "consistent_small", 1)
     exact = model.geometry(*final).landmark_position
@@ -108,6 +116,7 @@ def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypa
     def inner(model, upright, start, landmarks, covariance, options, progress=None, **keywords):
         if options.se_samples == 0:                                      # a draw: record its upright only
             uprights.append(upright)
+            assert keywords.get("upright_covariance") is (pose_cov if len(uprights) == 2 else None)
             return SimpleNamespace(statistics=None)
         return real_reconcile(model, upright, start, landmarks, covariance, options, progress, **keywords)
 
@@ -123,6 +132,13 @@ def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypa
     shared = real_reconcile(model, new_upright, final, exact, cov, options, upright_covariance=pose_cov)
     assert held.converged and shared.converged
     assert shared.statistics.chi2 < 0.5 * held.statistics.chi2
+    final_rotations = ConsistencyProblem(model, 1, new_upright).path(*final)[1][-1]     # the head rides
+    transfer = upright_transfer(new_upright[1], final_rotations, model.landmark_body, model.local)[shared.landmarks]
+    share = transfer @ pose_cov[model.landmark_body[shared.landmarks]] @ np.swapaxes(transfer, 1, 2)
+    assert np.allclose(shared.covariance, cov[shared.landmarks] + share)       # S_eff's blocks, reported
+    assert np.array_equal(held.covariance, cov[held.landmarks])
+    assert np.all(shared.statistics.adjustment_sd_mm ** 2 <= np.diagonal(shared.covariance, axis1=1, axis2=2) + 1e-15)
+    assert np.any(shared.statistics.adjustment_sd_mm ** 2 > np.diagonal(cov[shared.landmarks], axis1=1, axis2=2))
     rng = np.random.default_rng(5)
     assert np.array_equal(seen[1], measurement_draws(cov, 2, rng))          # the landmarks' own draws first
     xi_drawn = measurement_draws(pose_cov, 2, rng)[1]

@@ -67,12 +67,30 @@ def small_config_text() -> str:
     return text.replace('"fiducials.csv"', f'"{SAMPLE / "consistent" / "fiducials.csv"}"')
 
 
-def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys):
+def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, monkeypatch):
     """`spinal run` with [reconcile] enabled on the film readings of the small truth: it converges, the
-    equilibrium holds without slack, and summary.json carries the test and the group forces."""
+    equilibrium holds without slack, summary.json carries the test and the group forces, and the
+    upright's pose covariances (those of nodes/primary.csv, step 0) enter the metric."""
+    import spinal.reconciliation as stage
+
+    passed, real = [], stage.reconcile_posture
+
+    def spy(*args, **keywords):
+        passed.append(keywords.get("upright_covariance"))
+        return real(*args, **keywords)
+
+    monkeypatch.setattr(stage, "reconcile_posture", spy)
     (tmp_path / "run.toml").write_text(small_config_text() + "\n[reconcile]\nenabled = true\nse_samples = 3\n")
     assert main(["run", str(tmp_path / "run.toml"), "-o", str(tmp_path / "out")]) == 0
     out = tmp_path / "out"
+    primary = pd.read_csv(out / "nodes" / "primary.csv")
+    upright = primary[primary["step"] == 0].set_index("body")
+    bodies = pd.read_csv(SAMPLE / "bodies.csv", comment="#")["body"]
+    assert len(passed) == 1 and passed[0].shape == (len(bodies), 6, 6)
+    for i, body in enumerate(bodies):
+        expected = upright.loc[body, "cov_tx_tx_mm2"] if body in upright.index else 0.0
+        assert np.isclose(passed[0][i, 0, 0], expected, rtol=1e-12, atol=0), body
+    assert (passed[0][:, 0, 0] > 0).sum() >= 17
     assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
     block = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)["reconcile"]
     assert block["status"] == "converged"
@@ -111,15 +129,13 @@ def test_config_section_is_validated(tmp_path):
             load_config(tmp_path / "bad3.toml")
 
 
-def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
-    """The final films see the whole patient 4 mm and 1 degree away from the upright's: the readings are
-    registered on the sacrum and pelvis (as ``spinal nodes`` registers the poses), so the truth comes back.
-    Unregistered, this reconciliation adjusted landmarks by up to 9 mm (chi2 31718 on 837 dof)."""
+def moved_rigidly(frame: pd.DataFrame, posture: str) -> pd.DataFrame:
+    """The readings of one posture moved as one rigid body (4-5 mm and about 1.3 degrees), covariances turned."""
     from geometry.rotations import rotvec_to_matrix
 
-    frame = pd.read_csv(exact / "landmarks.csv")
+    frame = frame.copy()
     frame[list(COVARIANCE)] = frame[list(COVARIANCE)].astype(float)
-    final = frame["posture"] == "small.1"
+    final = frame["posture"] == posture
     turn, shift = rotvec_to_matrix(np.radians([1.0, 0.5, -0.7])), np.array([3.0, -2.0, 4.0])
     columns = ["X_mm", "Y_mm", "Z_mm"]
     frame.loc[final, columns] = frame.loc[final, columns].to_numpy() @ turn.T + shift
@@ -130,15 +146,63 @@ def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
     cov = turn @ cov @ turn.T
     for name, i, j in names:
         frame.loc[final, f"cov_{name}_mm2"] = cov[:, i, j]
-    frame.to_csv(tmp_path / "moved.csv", index=False, float_format="%.17g")
-    assert main(["nodes", str(tmp_path / "moved.csv"), "--subject", str(SAMPLE), "--upright", "small.0",
-                 "--final", "small.1", "-o", str(tmp_path / "nodes")]) == 0
-    out = tmp_path / "reconciled"
-    assert main(["reconcile", str(tmp_path / "nodes"), str(tmp_path / "moved.csv"), "--subject", str(SAMPLE),
+    return frame
+
+
+def nodes_and_reconcile(landmarks: pd.DataFrame, folder) -> dict:
+    """``spinal nodes`` then ``spinal reconcile`` (no SE draws) on these readings; the summary."""
+    folder.mkdir()
+    landmarks.to_csv(folder / "landmarks.csv", index=False, float_format="%.17g")
+    assert main(["nodes", str(folder / "landmarks.csv"), "--subject", str(SAMPLE), "--upright", "small.0",
+                 "--final", "small.1", "-o", str(folder / "nodes")]) == 0
+    assert main(["reconcile", str(folder / "nodes"), str(folder / "landmarks.csv"), "--subject", str(SAMPLE),
                  "--final", "small.1", "--config", str(SAMPLE / "consistent" / "run_small.toml"), "--se-samples", "0",
-                 "-o", str(out)]) == 0
-    summary = json.loads((out / "summary.json").read_text())
+                 "-o", str(folder / "reconciled")]) == 0
+    return json.loads((folder / "reconciled" / "summary.json").read_text())
+
+
+def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
+    """The final films see the whole patient 4 mm and 1 degree away from the upright's: the readings are
+    registered on the sacrum and pelvis (as ``spinal nodes`` registers the poses), so the truth comes back.
+    Unregistered, this reconciliation adjusted landmarks by up to 9 mm (chi2 31718 on 837 dof)."""
+    summary = nodes_and_reconcile(moved_rigidly(pd.read_csv(exact / "landmarks.csv"), "small.1"), tmp_path / "moved")
     assert summary["status"] == "converged" and max(summary["largest_adjustments_mm"].values()) < 1e-6
+
+
+def test_noisy_readings_reconcile_alike_wherever_the_patient_stood(exact, tmp_path):
+    """Noisy readings of both postures (anisotropic covariance), and the same with the final posture moved
+    rigidly: the registered readings and their turned covariances give the same chi-square and normalised
+    adjustments; and the command's chi-square is that of ``reconcile`` given the upright fit's covariances
+    (which change it: without them it is larger)."""
+    from solve.chain import CompleteModel
+    from solve.reconcile import ReconcileOptions, reconcile
+    from spinal.config import chain_settings, load_config
+    from spinal.landmarks_io import read_landmarks
+    from spinal.node_sets import compute_nodes
+    from spinal.subject import load_subject
+
+    frame = pd.read_csv(exact / "landmarks.csv")
+    rng = np.random.default_rng(11)
+    sd = np.sqrt([COVARIANCE["cov_XX_mm2"], COVARIANCE["cov_YY_mm2"], COVARIANCE["cov_ZZ_mm2"]])
+    frame[["X_mm", "Y_mm", "Z_mm"]] += rng.normal(0.0, 1.0, (len(frame), 3)) * sd
+    still = nodes_and_reconcile(frame, tmp_path / "still")
+    moved = nodes_and_reconcile(moved_rigidly(frame, "small.1"), tmp_path / "moved")
+    assert still["status"] == moved["status"] == "converged" and still["dof"] == moved["dof"]
+    assert np.isclose(still["chi2"], moved["chi2"], rtol=1e-6)
+    a = pd.read_csv(tmp_path / "still" / "reconciled" / "adjustments.csv")
+    b = pd.read_csv(tmp_path / "moved" / "reconciled" / "adjustments.csv")
+    assert np.allclose(a[["adjust_X_sd", "adjust_Y_sd", "adjust_Z_sd"]], b[["adjust_X_sd", "adjust_Y_sd",
+                                                                            "adjust_Z_sd"]], rtol=0, atol=1e-5)
+    subject = load_subject(SAMPLE)
+    nodes = compute_nodes(tmp_path / "still" / "landmarks.csv", subject, upright="small.0", final="small.1").nodes
+    readings = read_landmarks(tmp_path / "still" / "landmarks.csv", list(subject.landmarks["landmark"]))
+    k = readings.postures.index("small.1")
+    measured, cov = nodes.registered_landmarks(readings.measured[k], readings.covariance[k], 1)
+    model = CompleteModel.from_subject(subject, chain_settings(load_config(SAMPLE / "consistent" / "run_small.toml")))
+    pose = (nodes.translation, nodes.rotation)
+    direct = [reconcile(model, (pose[0][0], pose[1][0]), (pose[0][-1], pose[1][-1]), measured, cov,
+                        ReconcileOptions(), upright_covariance=u).statistics.chi2 for u in (nodes.covariance[0], None)]
+    assert np.isclose(still["chi2"], direct[0], rtol=1e-6) and direct[1] > 1.05 * direct[0]
 
 
 def _reconcile_args(nodes, landmarks, out):
@@ -157,7 +221,8 @@ def test_a_pose_covariance_that_is_not_positive_semidefinite_is_one_line_error(e
     code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "primary.csv" in err and f"row {row + 1}" in err
-    assert "L3" in err and "positive semi-definite" in err and not (tmp_path / "out").exists()
+    assert "L3" in err and "positive semi-definite" in err and "cov_tx_tx_mm2" in err
+    assert not (tmp_path / "out").exists()
 
 
 def test_a_final_posture_without_ground_landmarks_is_one_line_error(exact, tmp_path, capsys):
@@ -167,4 +232,5 @@ def test_a_final_posture_without_ground_landmarks_is_one_line_error(exact, tmp_p
     code = main(_reconcile_args(exact / "nodes", tmp_path / "landmarks.csv", tmp_path / "out"))
     err = capsys.readouterr().err.strip()
     assert ground.sum() >= 3 and code == 2 and len(err.splitlines()) == 1
-    assert "landmarks.csv" in err and "small.1" in err and "sacrum" in err and not (tmp_path / "out").exists()
+    assert "landmarks.csv" in err and "small.1" in err and "sacrum" in err and "row" in err
+    assert "found 0" in err and not (tmp_path / "out").exists()

@@ -202,3 +202,27 @@ def test_bad_reconcile_options_exit_2_with_one_line_and_write_nothing(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert status == 2 and len(err.splitlines()) == 1 and expected in err, err
     assert not out.exists()
+
+
+def test_each_trial_is_reconciled_with_its_upright_fit_covariance(monkeypatch):
+    """The study passes each trial's fitted upright pose covariances (ground zero) into the metric."""
+    import spinal.study.trials as trials_module
+
+    seen, real = [], trials_module.reconcile_posture
+
+    def spy(*args, **keywords):
+        seen.append(keywords.get("upright_covariance"))
+        return real(*args, **keywords)
+
+    monkeypatch.setattr(trials_module, "reconcile_posture", spy)
+    spec = build_spec(load_config(CONFIG), TRUTH, None, "landmarks", 1e-3, ReconcileOptions())
+    seeds = trial_seed_sequences(4, 0, 0, 1)
+    rows = trial_chunk(spec, 0.1, [0], seeds)
+    ctx = trials_module.worker_context(spec)
+    measured, covariance = trials_module.measure(ctx, 0.1, seeds)
+    expected = trials_module.fit_trials(ctx, measured, covariance)[2][0, 0]
+    assert len(seen) == 1 and rows[0]["reconciled_converged"]
+    assert np.array_equal(seen[0], expected)
+    movable = np.ones(len(expected), bool)
+    movable[ctx.ground] = False
+    assert np.all(expected[~movable] == 0) and np.all(np.diagonal(expected[movable], axis1=1, axis2=2) > 0)
