@@ -4,7 +4,10 @@ Each trial: the truth's final landmarks + isotropic Gaussian noise (SD ``sigma``
 SeedSequence), optionally one landmark misread by ``misread`` mm along X; reconciled from the
 truth's poses (``--upright noisy``: the upright's landmarks get the same noise and its poses are
 fitted, with their covariances in the metric, solve.reconcile_metric; ``noisy-held``: the same
-fitted upright, its error left out of the metric, as before that module).  Prints the fraction of
+fitted upright, its error left out of the metric, as before that module; ``registered``: both
+postures' noisy landmarks through the node sets of ``spinal nodes``, the final films moved by a
+random rigid motion and registered back on the sacrum and pelvis, start and upright from the node
+sets, the registration's share in the upright covariances).  Prints the fraction of
 converged trials, of p < 0.05 (global test), of trials with a suspect landmark (and whether it is
 the misread one), and for every muscle group the mean posterior SE (linearised, and with
 ``--se-samples`` sampled: solve.reconcile_sampling) against the Monte Carlo SD of the reconciled
@@ -28,8 +31,8 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 from scipy.stats import kstest
 
-from geometry.nodes import body_model, fit_postures
-from geometry.rotations import quaternion_to_matrix
+from geometry.nodes import body_model, build_node_sets, fit_postures
+from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix
 from solve.chain import CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.reconcile import ReconcileOptions, reconcile
@@ -40,7 +43,7 @@ from spinal.subject import load_subject
 ROOT = Path(__file__).resolve().parent.parent
 
 MISREAD_LANDMARK = "L3.SP_tip"
-UPRIGHT_MODES = ("exact", "noisy", "noisy-held")
+UPRIGHT_MODES = ("exact", "noisy", "noisy-held", "registered")
 _STATE = {}
 
 
@@ -91,6 +94,22 @@ def fitted_upright(rng, sigma: float):
     return (positions, rotations), covariance
 
 
+def through_node_sets(rng, sigma: float, measured: np.ndarray, cov: np.ndarray):
+    """The ``registered`` mode: upright landmarks + noise, the final readings moved by a random rigid motion
+    (rotation about 1 degree, shift about 5 mm), both through :func:`geometry.nodes.build_node_sets`;
+    returns the upright poses, the start poses, the registered final readings and covariances, and the
+    upright pose covariances (with the registration's share)."""
+    s = _STATE
+    upright_points = s["upright_landmarks"] + rng.normal(0.0, sigma, s["upright_landmarks"].shape)
+    turn, shift = rotvec_to_matrix(rng.normal(0.0, np.radians(0.6), 3)), rng.normal(0.0, 3.0, 3)
+    moved, moved_cov = measured @ turn.T + shift, turn @ cov @ turn.T
+    nodes = build_node_sets(s["bodies"], 1, measured=np.stack([upright_points, moved]),
+                            covariance=np.stack([cov, moved_cov]), measured_steps=(0, 1))
+    points, covariance = nodes.registered_landmarks(moved, moved_cov, 1)
+    return ((nodes.translation[0], nodes.rotation[0]), (nodes.translation[-1], nodes.rotation[-1]), points,
+            covariance, nodes.covariance[0])
+
+
 def trial(args):
     seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode = args
     if _STATE.get("margin_N") != margin_N:
@@ -100,13 +119,15 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
-    upright, upright_covariance = s["upright"], None
-    if upright_mode != "exact":                           # drawn after the final's noise: paired with "exact"
+    upright, upright_covariance, start = s["upright"], None, s["final"]
+    if upright_mode == "registered":
+        upright, start, measured, cov, upright_covariance = through_node_sets(rng, sigma, measured, cov)
+    elif upright_mode != "exact":                         # drawn after the final's noise: paired with "exact"
         upright, upright_covariance = fitted_upright(rng, sigma)
         upright_covariance = upright_covariance if upright_mode == "noisy" else None
     se_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])   # independent of the trial's noise
     options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
-    out = reconcile(s["model"], upright, s["final"], measured, cov, options, upright_covariance=upright_covariance)
+    out = reconcile(s["model"], upright, start, measured, cov, options, upright_covariance=upright_covariance)
     st = out.statistics
     if st is None:
         return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
@@ -226,7 +247,8 @@ def main():
                         help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
     parser.add_argument("--upright", choices=UPRIGHT_MODES, default="exact",
                         help="exact: the truth's upright; noisy: fitted to noisy landmarks, its error in the metric; "
-                             "noisy-held: the same, its error left out of the metric")
+                             "noisy-held: the same, its error left out of the metric; registered: both postures "
+                             "through the node sets, the final films moved and registered")
     parser.add_argument("--report", type=Path, default=None,
                         help="report the trials of an earlier --save (its options are saved with them) without running")
     args = parser.parse_args()
