@@ -456,13 +456,13 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     model.lp.solver.reset()
     problem = ConsistencyProblem(model, options.n_steps, (np.asarray(upright[0], float), np.asarray(upright[1], float)))
     positions, rotations = np.asarray(start[0], float), np.asarray(start[1], float)
+    steps_p, steps_r = problem.path(positions, rotations)
     transfer = None
     if upright_covariance is not None:
         upright_covariance = checked_pose_covariance(upright_covariance, n_b)
-        final_rotations = problem.path(positions, rotations)[1][-1]
-        transfer = upright_transfer(problem.upright_rotations, final_rotations, model.landmark_body, model.local)
+        transfer = upright_transfer(problem.upright_rotations, steps_r[-1], model.landmark_body, model.local)
     fit = _Fit(problem, measured, covariance, options, transfer, upright_covariance)
-    first = model.run(*problem.path(positions, rotations), tables=False)
+    first = model.run(steps_p, steps_r, tables=False)
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
     forces = first.deformed.strand_force_N          # the slack LP's; without them (LP failed) start from zero

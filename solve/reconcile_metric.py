@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import block_diag
 
 from geometry.rotations import skew
 
@@ -92,19 +93,11 @@ def effective_metric(covariance: np.ndarray, body: np.ndarray, transfer: np.ndar
         members = np.flatnonzero(body == b)
         index = (3 * members[:, None] + np.arange(3)).reshape(-1)
         shared = transfer[members].reshape(-1, 6)
-        block = shared @ pose_covariance[b] @ shared.T + _block_diagonal(covariance[members])
+        block = shared @ pose_covariance[b] @ shared.T + block_diag(*covariance[members])
         rows.append(np.repeat(index, len(index)))
         cols.append(np.tile(index, len(index)))
         values.append(np.linalg.inv(block).ravel())
     weight = sp.csr_matrix((np.concatenate(values), (np.concatenate(rows), np.concatenate(cols))),
                            shape=(3 * n, 3 * n))
     return weight, marginal
-
-
-def _block_diagonal(blocks: np.ndarray) -> np.ndarray:
-    """(3k, 3k) with the (k, 3, 3) blocks on the diagonal."""
-    k = len(blocks)
-    out = np.zeros((k, 3, k, 3))
-    out[np.arange(k), :, np.arange(k), :] = blocks
-    return out.reshape(3 * k, 3 * k)
 

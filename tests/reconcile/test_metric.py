@@ -8,7 +8,7 @@ import pytest
 import solve.reconcile as reconcile_module
 from geometry.rotations import rotvec_to_matrix
 from solve.consistent import ConsistencyProblem
-from solve.reconcile import ReconcileOptions, reconcile
+from solve.reconcile import ReconcileOptions, moved_poses, reconcile
 from solve.reconcile_metric import effective_metric, upright_transfer, whitening
 from solve.reconcile_sampling import SampledSpread, measurement_draws
 from tests.reconcile.conftest import isotropic, truth_poses
@@ -17,11 +17,10 @@ from tests.reconcile.conftest import isotropic, truth_poses
 def transported(upright, final, xi):
     """Upright poses moved by the world-tangent error xi (B, 6), and the final poses moved with them
     (F' = F U^-1 E U: each body keeps its motion relative to its upright pose)."""
-    (p_u, r_u), (p_f, r_f) = upright, final
-    turn = rotvec_to_matrix(xi[:, 3:])
+    (_, r_u), (p_f, r_f) = upright, final
+    moved = moved_poses(upright, xi)
     relative = r_f @ np.swapaxes(r_u, 1, 2)
-    return ((p_u + xi[:, :3], turn @ r_u),
-            (p_f + np.einsum("bij,bj->bi", relative, xi[:, :3]), relative @ turn @ r_u))
+    return moved, (p_f + np.einsum("bij,bj->bi", relative, xi[:, :3]), relative @ moved[1])
 
 
 def small_errors(model, scale_mm: float, seed: int = 1) -> np.ndarray:

@@ -132,20 +132,17 @@ def test_config_section_is_validated(tmp_path):
 def moved_rigidly(frame: pd.DataFrame, posture: str) -> pd.DataFrame:
     """The readings of one posture moved as one rigid body (4-5 mm and about 1.3 degrees), covariances turned."""
     from geometry.rotations import rotvec_to_matrix
+    from spinal.landmarks_io import COV_COLUMNS, COV_INDEX, covariance_matrices
 
     frame = frame.copy()
-    frame[list(COVARIANCE)] = frame[list(COVARIANCE)].astype(float)
+    frame[list(COV_COLUMNS)] = frame[list(COV_COLUMNS)].astype(float)
     final = frame["posture"] == posture
     turn, shift = rotvec_to_matrix(np.radians([1.0, 0.5, -0.7])), np.array([3.0, -2.0, 4.0])
     columns = ["X_mm", "Y_mm", "Z_mm"]
     frame.loc[final, columns] = frame.loc[final, columns].to_numpy() @ turn.T + shift
-    names = [("XX", 0, 0), ("XY", 0, 1), ("XZ", 0, 2), ("YY", 1, 1), ("YZ", 1, 2), ("ZZ", 2, 2)]
-    cov = np.zeros((int(final.sum()), 3, 3))
-    for name, i, j in names:
-        cov[:, i, j] = cov[:, j, i] = frame.loc[final, f"cov_{name}_mm2"]
-    cov = turn @ cov @ turn.T
-    for name, i, j in names:
-        frame.loc[final, f"cov_{name}_mm2"] = cov[:, i, j]
+    cov = turn @ covariance_matrices(frame[final]) @ turn.T
+    for name, (i, j) in zip(COV_COLUMNS, COV_INDEX):
+        frame.loc[final, name] = cov[:, i, j]
     return frame
 
 
