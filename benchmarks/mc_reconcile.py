@@ -7,7 +7,9 @@ fitted, with their covariances in the metric, solve.reconcile_metric; ``noisy-he
 fitted upright, its error left out of the metric, as before that module; ``registered``: both
 postures' noisy landmarks through the node sets of ``spinal nodes``, the final films moved by a
 random rigid motion and registered back on the sacrum and pelvis, start and upright from the node
-sets, the registration's share in the upright covariances).  Prints the fraction of
+sets, the registrations' common errors in the metric as ``spinal run`` puts them; ``registered-per-body``:
+the same with each upright pose covariance carrying its own copy of its registration's error and the
+final's left out, as before).  Prints the fraction of
 converged trials, of p < 0.05 (global test), of trials with a suspect landmark (and whether it is
 the misread one), and for every muscle group the mean posterior SE (linearised, and with
 ``--se-samples`` sampled: solve.reconcile_sampling) against the Monte Carlo SD of the reconciled
@@ -31,19 +33,20 @@ import numpy as np
 from scipy.stats import chi2 as chi2_distribution
 from scipy.stats import kstest
 
-from geometry.nodes import body_model, build_node_sets, fit_postures
+from geometry.nodes import body_model, build_node_sets, fit_postures, upright_frame_readings
 from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix
 from solve.chain import CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.reconcile import ReconcileOptions, reconcile
 from solve.wrench_derivative import missing_jacobian
 from spinal.lp_io import read_poses, step_poses
+from spinal.reconciliation import final_error, registered_upright
 from spinal.subject import load_subject
 
 ROOT = Path(__file__).resolve().parent.parent
 
 MISREAD_LANDMARK = "L3.SP_tip"
-UPRIGHT_MODES = ("exact", "noisy", "noisy-held", "registered")
+UPRIGHT_MODES = ("exact", "noisy", "noisy-held", "registered", "registered-per-body")
 _STATE = {}
 
 
@@ -94,20 +97,26 @@ def fitted_upright(rng, sigma: float):
     return (positions, rotations), covariance
 
 
-def through_node_sets(rng, sigma: float, measured: np.ndarray, cov: np.ndarray):
+def through_node_sets(rng, sigma: float, measured: np.ndarray, cov: np.ndarray, per_body: bool = False):
     """The ``registered`` mode: upright landmarks + noise, the final readings moved by a random rigid motion
     (rotation about 1 degree, shift about 5 mm), both through :func:`geometry.nodes.build_node_sets`;
     returns the upright poses, the start poses, the registered final readings and covariances, and the
-    upright pose covariances (with the registration's share)."""
+    upright's and the registrations' errors (keywords of ``reconcile``)."""
     s = _STATE
     upright_points = s["upright_landmarks"] + rng.normal(0.0, sigma, s["upright_landmarks"].shape)
     turn, shift = rotvec_to_matrix(rng.normal(0.0, np.radians(0.6), 3)), rng.normal(0.0, 3.0, 3)
     moved, moved_cov = measured @ turn.T + shift, turn @ cov @ turn.T
     nodes = build_node_sets(s["bodies"], 1, measured=np.stack([upright_points, moved]),
                             covariance=np.stack([cov, moved_cov]), measured_steps=(0, 1))
-    points, covariance = nodes.registered_landmarks(moved, moved_cov, 1)
-    return ((nodes.translation[0], nodes.rotation[0]), (nodes.translation[-1], nodes.rotation[-1]), points,
-            covariance, nodes.covariance[0])
+    final = upright_frame_readings(s["bodies"], moved, moved_cov)
+    errors = registered_upright(nodes.covariance[0], nodes.translation[0],
+                                (nodes.registration.rotation[0], nodes.registration.covariance[0]))
+    if per_body:                    # each body counting its own copy of the registrations' error (as before)
+        errors = {"upright_covariance": nodes.covariance[0]}
+    else:
+        errors["final_registration"] = final_error(final)
+    return ((nodes.translation[0], nodes.rotation[0]), (nodes.translation[-1], nodes.rotation[-1]), final.points,
+            final.covariance, errors)
 
 
 def trial(args):
@@ -119,15 +128,16 @@ def trial(args):
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
     cov = np.broadcast_to(np.eye(3) * sigma ** 2, measured.shape + (3,)).copy()
-    upright, upright_covariance, start = s["upright"], None, s["final"]
-    if upright_mode == "registered":
-        upright, start, measured, cov, upright_covariance = through_node_sets(rng, sigma, measured, cov)
+    upright, errors, start = s["upright"], {}, s["final"]
+    if upright_mode.startswith("registered"):
+        upright, start, measured, cov, errors = through_node_sets(rng, sigma, measured, cov,
+                                                                  upright_mode == "registered-per-body")
     elif upright_mode != "exact":                         # drawn after the final's noise: paired with "exact"
         upright, upright_covariance = fitted_upright(rng, sigma)
-        upright_covariance = upright_covariance if upright_mode == "noisy" else None
+        errors = {"upright_covariance": upright_covariance} if upright_mode == "noisy" else {}
     se_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])   # independent of the trial's noise
     options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
-    out = reconcile(s["model"], upright, start, measured, cov, options, upright_covariance=upright_covariance)
+    out = reconcile(s["model"], upright, start, measured, cov, options, **errors)
     st = out.statistics
     if st is None:
         return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
@@ -248,7 +258,8 @@ def main():
     parser.add_argument("--upright", choices=UPRIGHT_MODES, default="exact",
                         help="exact: the truth's upright; noisy: fitted to noisy landmarks, its error in the metric; "
                              "noisy-held: the same, its error left out of the metric; registered: both postures "
-                             "through the node sets, the final films moved and registered")
+                             "through the node sets, the final films moved and registered (registered-per-body: the "
+                             "registrations' error counted per body, as before)")
     parser.add_argument("--report", type=Path, default=None,
                         help="report the trials of an earlier --save (its options are saved with them) without running")
     args = parser.parse_args()

@@ -17,6 +17,7 @@ Steps between two known steps are interpolated (geometry.increments).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -35,6 +36,7 @@ PRIMARY_COLUMNS = ("step", "body", "X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz
                    "alpha_rad", "beta_rad", "gamma_rad") + COVARIANCE_COLUMNS
 SECONDARY_COLUMNS = ("step", "landmark", "body", "X_mm", "Y_mm", "Z_mm")
 CONSISTENCY_COLUMNS = ("posture", "body", "landmark", "distance_change_mm", "flagged")
+REGISTRATION_COLUMNS = ("posture", "step", "X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz") + COVARIANCE_COLUMNS
 PRIMARY_BODY_EXCLUDED = ("pelvis",)  # issue 4 point 3: primary nodes head, T1..L5 and the fixed sacrum
 
 
@@ -193,14 +195,81 @@ def to_upright_frame(rotation: np.ndarray, translation: np.ndarray, measured: np
     return points, np.swapaxes(rotation, 0, 1) @ covariance @ rotation
 
 
-def upright_frame_readings(model: BodyModel, measured: np.ndarray, covariance: np.ndarray):
+def registration_point_jacobian(rotation: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """How points registered into the upright frame move per error of the registration.
+
+    Parameters
+    ----------
+    rotation : (3, 3) G of the registration ``measured = G @ upright + g`` (:func:`register_postures`)
+    points : (N, 3) mm, the registered points ``G' (measured - g)``
+
+    Returns
+    -------
+    (N, 3, 6) ndarray, mm per (mm, mm, mm, rad, rad, rad) of the registration's left perturbation
+    (dg, dtheta) (geometry.pose: ``g + dg``, ``exp([dtheta]x) G``): ``[-G', [p]x G']``
+    (from ``G' exp(-[dtheta]x) (measured - g - dg)`` to first order, with ``G' [m - g]x = [p]x G'``).
+    The error is common to every point of the posture.
+    """
+    turn = np.broadcast_to(np.swapaxes(rotation, -1, -2), points.shape[:-1] + (3, 3))
+    return np.concatenate([-turn, skew(points) @ turn], axis=-1)
+
+
+def registration_pose_jacobian(rotation: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """(B, 6, 6) tangent error of poses registered into the upright frame (translations (B, 3) mm, registered)
+    per error of the registration: ``[[-G', [t]x G'], [0, -G']]`` (:func:`registration_point_jacobian`
+    for the origin, and ``G' exp(-[dtheta]x) R = exp(-[G' dtheta]x) G' R`` for the rotation)."""
+    top = registration_point_jacobian(rotation, translations)
+    turn = np.broadcast_to(np.swapaxes(rotation, -1, -2), top.shape[:-2] + (3, 3))
+    return np.concatenate([top, np.concatenate([np.zeros(turn.shape), -turn], axis=-1)], axis=-2)
+
+
+def split_registration_share(covariance: np.ndarray, translations: np.ndarray, rotation: np.ndarray,
+                             registration_covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A registered step's pose covariances split into the fits' own and the registration's common error.
+
+    Parameters
+    ----------
+    covariance : (B, 6, 6) tangent (mm, rad), the node sets' (each body's fit plus its copy of the
+        registration's share, :func:`build_node_sets`; zero for ground and prescribed bodies)
+    translations : (B, 3) mm, the registered poses' origins
+    rotation, registration_covariance : (3, 3) G and (6, 6) Sigma_G of the step's registration
+
+    Returns
+    -------
+    own : (B, 6, 6), ``covariance - J Sigma_G J'``
+    jacobian : (B, 6, 6) J (:func:`registration_pose_jacobian`), zero for the bodies whose covariance is
+        zero (they were not fitted)
+    """
+    fitted = (np.abs(covariance).max(axis=(1, 2)) > 0)[:, None, None]
+    jacobian = np.where(fitted, registration_pose_jacobian(rotation, np.nan_to_num(translations)), 0.0)
+    own = covariance - jacobian @ registration_covariance @ np.swapaxes(jacobian, -1, -2)
+    return 0.5 * (own + np.swapaxes(own, -1, -2)), jacobian
+
+
+class RegisteredReadings(NamedTuple):
+    """One posture's readings in the upright frame and the error their registration shares.
+
+    points : (L, 3) mm; covariance : (L, 3, 3) mm^2, each reading's own (turned into the upright frame)
+    jacobian : (L, 3, 6) their motion per registration error (:func:`registration_point_jacobian`)
+    registration_covariance : (6, 6) (mm, rad) of that error, common to all the readings
+    """
+
+    points: np.ndarray
+    covariance: np.ndarray
+    jacobian: np.ndarray
+    registration_covariance: np.ndarray
+
+
+def upright_frame_readings(model: BodyModel, measured: np.ndarray, covariance: np.ndarray) -> RegisteredReadings:
     """One posture's readings (L, 3) mm, (L, 3, 3) mm^2 registered on its ground landmarks and moved into
     the upright frame, as the node sets' poses are; NodeInputError with fewer than 3 ground landmarks."""
     registration = register_postures(model, measured[None], covariance[None])
     if registration.n_points[0] < 3:
         raise NodeInputError("fewer than 3 landmarks read on the ground bodies (sacrum, pelvis); cannot "
                              "register the posture to the upright frame", kind="no_ground", posture=0, step=None)
-    return to_upright_frame(registration.rotation[0], registration.translation[0], measured, covariance)
+    points, cov = to_upright_frame(registration.rotation[0], registration.translation[0], measured, covariance)
+    return RegisteredReadings(points, cov, registration_point_jacobian(registration.rotation[0], points),
+                              registration.covariance[0])
 
 
 def _pose_sources(model, mode, fits, measured_steps, prescribed, registration_share=None):
@@ -244,9 +313,7 @@ def _registered(model, fits, registration, k):
     rotation = g_inv @ fits.rotation[k]
     translation = np.einsum("ij,bj->bi", g_inv, offset)
     covariance = transform_covariance(np.broadcast_to(g_inv, rotation.shape), fits.covariance[k])
-    zeros = np.zeros(rotation.shape)
-    turn = np.broadcast_to(g_inv, rotation.shape)
-    jac = np.block([[-turn, turn @ skew(np.nan_to_num(offset))], [zeros, -turn]])
+    jac = registration_pose_jacobian(registration.rotation[k], np.nan_to_num(translation))
     added = jac @ registration.covariance[k] @ np.swapaxes(jac, -1, -2)
     return PoseFit(rotation, translation, covariance, fits.rms_residual_mm[k], fits.chi2[k], fits.n_points[k],
                    fits.spread_ratio[k], fits.status[k], fits.iterations), added
@@ -404,6 +471,22 @@ def secondary_table(nodes: NodeSets) -> pd.DataFrame:
                          "X_mm": points[..., 0].ravel(), "Y_mm": points[..., 1].ravel(),
                          "Z_mm": points[..., 2].ravel()},
                         columns=list(SECONDARY_COLUMNS))
+
+
+def registration_table(nodes: NodeSets, posture_names, steps) -> pd.DataFrame:
+    """Each measured posture's registration ``measured = G @ upright + g``: posture, step, g (X_mm, Y_mm,
+    Z_mm), G (qw..qz) and the 21 terms of its 6x6 covariance (tangent (dg, dtheta), mm and rad). Its
+    error is common to every body of the posture; primary.csv's covariances carry each body's copy
+    of it (:func:`split_registration_share` takes it out again)."""
+    reg = nodes.registration
+    if reg is None:
+        return pd.DataFrame({c: pd.Series(dtype=str if c == "posture" else float) for c in REGISTRATION_COLUMNS})
+    rows, cols = np.triu_indices(6)
+    data = {"posture": list(posture_names), "step": [int(s) for s in steps]}
+    data |= dict(zip(("X_mm", "Y_mm", "Z_mm"), reg.translation.T))
+    data |= dict(zip(("qw", "qx", "qy", "qz"), matrix_to_quaternion(reg.rotation).T))
+    data |= {name: reg.covariance[:, i, j] for name, i, j in zip(COVARIANCE_COLUMNS, rows, cols)}
+    return pd.DataFrame(data, columns=list(REGISTRATION_COLUMNS))
 
 
 def consistency_table(nodes: NodeSets, posture_names) -> pd.DataFrame:

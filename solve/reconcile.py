@@ -41,7 +41,7 @@ from geometry.rotations import rotvec_to_matrix
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
 from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
-from solve.reconcile_metric import effective_metric, upright_transfer
+from solve.reconcile_metric import SharedError, dense, effective_metric, shared_landmark_error, upright_transfer
 from solve.reconcile_qp import (
     eliminate,
     equilibrium_multipliers,
@@ -184,16 +184,17 @@ class _Fit:
     """Measurements, model landmarks and the merit of one reconciliation."""
 
     def __init__(self, problem: ConsistencyProblem, measured, covariance, options: ReconcileOptions,
-                 transfer=None, upright_covariance=None):
+                 transfer=None, upright_covariance=None, shared: SharedError | None = None):
         self.problem, self.options = problem, options
         landmarks, driver, slots = moving_landmarks(problem)
         usable = np.isfinite(measured[landmarks]).all(axis=1)
         self.landmarks, self.driver, self.slots = landmarks[usable], driver[usable], slots[usable]
         self.measured = measured[self.landmarks]
-        shared = None if transfer is None else transfer[self.landmarks]
-        self.weight, self.covariance = effective_metric(covariance[self.landmarks],     # S_eff (reconcile_metric)
-                                                        problem.model.landmark_body[self.landmarks], shared,
-                                                        upright_covariance)
+        moved = None if transfer is None else transfer[self.landmarks]
+        common = None if shared is None else SharedError(shared.jacobian[self.landmarks], shared.covariance)
+        self.weight, self.covariance = effective_metric(covariance[self.landmarks],     # S_full (reconcile_metric)
+                                                        problem.model.landmark_body[self.landmarks], moved,
+                                                        upright_covariance, common)
         layout = problem.model.lp.layout
         self.coupling = (layout.coupling.toarray(), layout.coupling_lower, layout.coupling_upper)
         self.strand_weight = layout.strand_weight
@@ -221,7 +222,7 @@ class _Fit:
     def linear(self, positions, rotations):
         """(3N,) residual r, (3N, E) mapping G and dense G' W G at these poses."""
         r0, mapping = self.residual(positions, rotations), self.mapping(positions, rotations)
-        return r0, mapping, np.asarray((mapping.T @ (self.weight @ mapping)).todense())
+        return r0, mapping, dense(mapping.T @ (self.weight @ mapping))
 
     def strands(self, eq) -> np.ndarray:
         """(E, S) the strands' wrench per N on the free bodies at the posture of ``eq`` (riders folded)."""
@@ -422,7 +423,8 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
 
 def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.ndarray, covariance: np.ndarray,
               options: ReconcileOptions = ReconcileOptions(), progress=None,
-              upright_covariance: np.ndarray | None = None) -> Reconciliation:
+              upright_covariance: np.ndarray | None = None, upright_registration: SharedError | None = None,
+              final_registration: SharedError | None = None) -> Reconciliation:
     """Reconcile a final posture with the deformed-posture equilibrium.
 
     Parameters
@@ -439,6 +441,12 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
         or None (the upright exact). Its share of the final landmarks' residuals enters the metric
         (:mod:`solve.reconcile_metric`; the transfer evaluated once, at ``start``: a first-order
         metric, fixed during the iteration) and, with ``se_samples``, the draws move the upright.
+        From node sets, the fits' own (``NodeSets.registration_parts``), with the registration apart:
+    upright_registration : the upright's registration error, common to its poses: jacobian (B, 6, m)
+        per pose, covariance (m, m); or None. Transported to the final landmarks like Sigma_U.
+    final_registration : the final readings' registration error: jacobian (L, 3, m) per landmark,
+        covariance (m, m) (geometry.nodes.upright_frame_readings); or None. Both enter the metric as
+        a common term (:func:`solve.reconcile_metric.effective_metric`) and move the draws.
 
     Returns
     -------
@@ -457,11 +465,13 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     problem = ConsistencyProblem(model, options.n_steps, (np.asarray(upright[0], float), np.asarray(upright[1], float)))
     positions, rotations = np.asarray(start[0], float), np.asarray(start[1], float)
     steps_p, steps_r = problem.path(positions, rotations)
+    errors = checked_errors(upright_covariance, upright_registration, final_registration, n_b, measured)
     transfer = None
-    if upright_covariance is not None:
-        upright_covariance = checked_pose_covariance(upright_covariance, n_b)
+    if errors["upright_covariance"] is not None or errors["upright_registration"] is not None:
         transfer = upright_transfer(problem.upright_rotations, steps_r[-1], model.landmark_body, model.local)
-    fit = _Fit(problem, measured, covariance, options, transfer, upright_covariance)
+    shared = shared_landmark_error(transfer, model.landmark_body, errors["upright_registration"],
+                                   errors["final_registration"])
+    fit = _Fit(problem, measured, covariance, options, transfer, errors["upright_covariance"], shared)
     first = model.run(steps_p, steps_r, tables=False)
     scale = max(first.largest_load_N, 1e-300)
     history: list[Step] = []
@@ -471,49 +481,89 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
     out = replace(_finish(fit, *final, scale, tuple(history), pinned), pinned_bars=int(pinned.sum()))
     if options.se_samples and out.statistics is not None:
         out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options,
-                                                          progress, upright_covariance))
+                                                          progress, errors))
     return out
 
 
 def checked_pose_covariance(covariance, n_bodies: int) -> np.ndarray:
     """(B, 6, 6) upright pose covariances, or ValueError naming what is wrong."""
+    return checked_blocks(covariance, (n_bodies, 6, 6), "upright_covariance", "body")
+
+
+def checked_blocks(covariance, shape: tuple, name: str, item: str) -> np.ndarray:
+    """Covariance blocks of ``shape`` (n, k, k): finite, symmetric, positive semi-definite, or ValueError
+    naming ``name`` and the ``item`` at fault."""
     covariance = np.asarray(covariance, float)
-    if covariance.shape != (n_bodies, 6, 6):
-        raise ValueError(f"upright_covariance: expected ({n_bodies}, 6, 6), found {covariance.shape}")
+    k = shape[-1]
+    if covariance.shape != tuple(shape):
+        raise ValueError(f"{name}: expected {tuple(shape)}, found {covariance.shape}")
     if not np.isfinite(covariance).all():
-        raise ValueError("upright_covariance: expected finite values, found NaN or inf")
-    asymmetry = np.abs(covariance - np.swapaxes(covariance, 1, 2)).max(axis=(1, 2))
-    if np.any(asymmetry > 1e-9 * np.abs(covariance).max(axis=(1, 2)) + 1e-15):
+        raise ValueError(f"{name}: expected finite values, found NaN or inf")
+    size = np.abs(covariance).max(axis=(1, 2), initial=0.0)
+    asymmetry = np.abs(covariance - np.swapaxes(covariance, 1, 2)).max(axis=(1, 2), initial=0.0)
+    if np.any(asymmetry > 1e-9 * size + 1e-15):
         b = int(np.argmax(asymmetry))
-        raise ValueError(f"upright_covariance: expected symmetric 6x6 blocks, found body {b} asymmetric by "
+        raise ValueError(f"{name}: expected symmetric {k}x{k} blocks, found {item} {b} asymmetric by "
                          f"{asymmetry[b]:.3g}")
-    smallest = np.linalg.eigvalsh(covariance)[:, 0]
-    negative = smallest < -1e-9 * np.abs(covariance).max(axis=(1, 2))
+    smallest = np.linalg.eigvalsh(covariance)[:, 0] if k else np.zeros(len(covariance))
+    negative = smallest < -1e-9 * size
     if negative.any():
         b = int(np.flatnonzero(negative)[0])
-        raise ValueError(f"upright_covariance: expected positive semi-definite 6x6 blocks, found body {b} "
+        raise ValueError(f"{name}: expected positive semi-definite {k}x{k} blocks, found {item} {b} "
                          f"with eigenvalue {smallest[b]:.3g}")
     return covariance
 
 
+def checked_errors(upright_covariance, upright_registration, final_registration, n_bodies: int,
+                   measured: np.ndarray) -> dict:
+    """The upright's and the registrations' errors checked (ValueError naming what is wrong), as the
+    keywords of :func:`reconcile`."""
+    errors = {"upright_covariance": None if upright_covariance is None
+              else checked_pose_covariance(upright_covariance, n_bodies)}
+    read = np.isfinite(measured).all(axis=1)
+    for name, shared, rows in (("upright_registration", upright_registration, (n_bodies, 6)),
+                               ("final_registration", final_registration, (len(measured), 3))):
+        if shared is None:
+            errors[name] = None
+            continue
+        jacobian, cov = np.asarray(shared.jacobian, float), np.asarray(shared.covariance, float)
+        if jacobian.ndim != 3 or jacobian.shape[:2] != rows:
+            raise ValueError(f"{name}: expected a jacobian ({rows[0]}, {rows[1]}, m), found {jacobian.shape}")
+        m = jacobian.shape[2]
+        cov = checked_blocks(cov[None], (1, m, m), f"{name} covariance", "block")[0]
+        used = jacobian if name == "upright_registration" else jacobian[read]
+        if not np.isfinite(used).all():
+            raise ValueError(f"{name}: expected a finite jacobian (on the measured landmarks), found NaN or inf")
+        errors[name] = SharedError(np.where(np.isfinite(jacobian), jacobian, 0.0), cov)
+    return errors
+
+
 def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,
-                        options: ReconcileOptions, progress=None, upright_covariance=None) -> Statistics:
+                        options: ReconcileOptions, progress=None, errors: dict | None = None) -> Statistics:
     """``rec.statistics`` with the group SEs over ``options.se_samples`` reconciliations of the measured
-    landmarks plus draws from their covariance, each started from the reconciled posture; with
-    ``upright_covariance``, each from the upright poses moved by a draw from it too (the upright is
-    data as well: through the upright LP's reactions it moves the forces in a way the metric's
-    transported share does not carry)."""
+    landmarks plus draws from their covariance, each started from the reconciled posture; with the
+    upright's ``errors`` (the keywords of :func:`reconcile`), each from the upright poses moved by a draw
+    from them too (the upright is data as well: through the upright LP's reactions it moves the forces
+    in a way the metric's transported share does not carry), and the registrations' common errors drawn
+    once per reconciliation for all landmarks or poses."""
+    errors = errors or {}
     single = replace(options, se_samples=0)
     start = (rec.positions[-1], rec.rotations[-1])
     rng = np.random.default_rng(options.se_seed)
     draws = measurement_draws(covariance, options.se_samples, rng)
-    uprights = [upright] * len(draws)
-    if upright_covariance is not None:
-        uprights = [moved_poses(upright, xi) for xi in measurement_draws(upright_covariance, len(draws), rng)]
+    n_draws, n_b = len(draws), len(upright[0])
+    own = errors.get("upright_covariance")
+    xi = measurement_draws(own, n_draws, rng) if own is not None else np.zeros((n_draws, n_b, 6))
+    for name, target in (("upright_registration", xi), ("final_registration", draws)):
+        shared = errors.get(name)
+        if shared is not None:       # one common draw per reconciliation, after the items' own
+            common = measurement_draws(shared.covariance[None], n_draws, rng)[:, 0]
+            target += np.einsum("nkm,bm->bnk", shared.jacobian, common)
+    moved = own is not None or errors.get("upright_registration") is not None
+    uprights = [moved_poses(upright, x) if moved else upright for x in xi]
 
     def group_forces_of(landmarks, k):
-        again = reconcile(model, uprights[k], start, landmarks, covariance, single,
-                          upright_covariance=upright_covariance)
+        again = reconcile(model, uprights[k], start, landmarks, covariance, single, **errors)
         return again.statistics.group_force_N if again.statistics is not None else None
 
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)

@@ -18,10 +18,20 @@ The measurements' residuals therefore have the covariance
 the "effective variance" treatment of an error in a variable held fixed (errors-in-variables;
 Narasimhan & Jordache 2000, ch. 3: unmeasured quantities eliminated into the covariance of the
 measurements). Without it the chi-square of a reconciliation from films counts the upright's
-error as the final's (p < 0.05 in 37-41 of 100 Monte Carlo trials, docs/reconcile.md). Left
-out: the registration of each posture onto the sacrum and pelvis (its error is common to every
-body of a posture; the per-body pose covariances of the nodes carry its share but not the
-correlation between bodies; the final posture's own registration error is not in S), and the part
+error as the final's (p < 0.05 in 37-41 of 100 Monte Carlo trials, docs/reconcile.md). The
+registration of each posture onto the sacrum and pelvis adds an error common to every body of
+the posture (geometry.nodes.registration_point_jacobian): ``delta_F`` of the final moves every
+registered final reading by ``J_F,l delta_F``, ``delta_U`` of the upright every upright pose by
+``J_U,b delta_U`` and so, transported, every final landmark by ``A_l J_U,b delta_U``. With
+``M = [A J_U, J_F]`` (3N, 12) and ``C = diag(Sigma_GU, Sigma_GF)``
+
+    S_full = S + A Sigma_U A' + M C M'
+
+where ``Sigma_U`` is now the upright fits' own covariance (the nodes' per-body covariances, which
+carry each body's copy of the registration's share, counted it once per body: the global test of a
+reconciliation through the node sets was then conservative, chi2 - dof -24 to -27 on 100 trials).
+The common term couples all bodies, so the metric is the block-diagonal inverse with a rank-12
+Woodbury correction (:class:`LowRankMetric`). Left out: the part
 of the upright's effect on the equations that the transported motion does not carry (2.5-4.2 % of
 it on the small truth, tests/reconcile/test_metric.py: the muscles' lines of action and the upright
 LP's reactions see the absolute posture, and the discs' response to a moved reference is the same
@@ -29,6 +39,8 @@ only for small deformations).
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -44,6 +56,40 @@ def whitening(covariance: np.ndarray) -> sp.csr_matrix:
     rows = np.repeat(np.arange(3 * n).reshape(n, 3), 3, axis=1).reshape(n, 3, 3)
     cols = np.swapaxes(rows, 1, 2)
     return sp.csr_matrix((inverse.ravel(), (rows.ravel(), cols.ravel())), shape=(3 * n, 3 * n))
+
+
+class SharedError(NamedTuple):
+    """An error common to many items, such as a posture's registration on its ground landmarks.
+
+    jacobian : (n, k, m) each item's error per common parameter (a landmark's 3, or a pose's 6, rows)
+    covariance : (m, m) of the common parameters
+    """
+
+    jacobian: np.ndarray
+    covariance: np.ndarray
+
+
+class LowRankMetric:
+    """``(S_bd + V V')^-1 = W - W V (I + V' W V)^-1 V' W`` (Woodbury), ``W = S_bd^-1`` sparse.
+
+    Applied as a matrix: ``metric @ x`` for a vector, a dense or a sparse matrix (dense result).
+    """
+
+    def __init__(self, base: sp.csr_matrix, factor: np.ndarray):
+        self.base = base
+        self.left = np.asarray(base @ factor)                                   # W V (3N, m)
+        self.core = np.linalg.inv(np.eye(factor.shape[1]) + factor.T @ self.left)
+        self.shape = base.shape
+
+    def __matmul__(self, x):
+        base = self.base @ x
+        seen = np.asarray((x.T @ self.left).T) if sp.issparse(x) else self.left.T @ x
+        return (base.toarray() if sp.issparse(base) else np.asarray(base)) - self.left @ (self.core @ seen)
+
+
+def dense(matrix) -> np.ndarray:
+    """A sparse or dense matrix as an ndarray."""
+    return matrix.toarray() if sp.issparse(matrix) else np.asarray(matrix)
 
 
 def upright_transfer(upright_rotations: np.ndarray, final_rotations: np.ndarray, body: np.ndarray,
@@ -67,8 +113,8 @@ def upright_transfer(upright_rotations: np.ndarray, final_rotations: np.ndarray,
 
 
 def effective_metric(covariance: np.ndarray, body: np.ndarray, transfer: np.ndarray | None = None,
-                     pose_covariance: np.ndarray | None = None) -> tuple[sp.csr_matrix, np.ndarray]:
-    """The metric ``S_eff^-1`` and each landmark's own 3x3 block of ``S_eff = S + A Sigma_U A'``.
+                     pose_covariance: np.ndarray | None = None, shared: SharedError | None = None):
+    """The metric ``S_full^-1`` and each landmark's own 3x3 block of ``S_full = S + A Sigma_U A' + M C M'``.
 
     Parameters
     ----------
@@ -76,13 +122,43 @@ def effective_metric(covariance: np.ndarray, body: np.ndarray, transfer: np.ndar
     body : (N,) int, each landmark's body
     transfer : (N, 3, 6) from :func:`upright_transfer`, or None (an exact upright: S_eff = S)
     pose_covariance : (B, 6, 6) tangent (mm, rad) of the upright poses, or None
+    shared : errors common to all landmarks, jacobian M (N, 3, m) mm per parameter and C (m, m)
+        (:func:`shared_landmark_error`), or None
 
     Returns
     -------
-    weight : (3N, 3N) sparse, block-diagonal by body, mm^-2
-    marginal : (N, 3, 3) mm^2, the diagonal 3x3 blocks of S_eff
+    weight : (3N, 3N) mm^-2: sparse, block-diagonal by body, or a :class:`LowRankMetric` with ``shared``
+    marginal : (N, 3, 3) mm^2, the diagonal 3x3 blocks of S_full
     """
-    covariance = np.asarray(covariance, float)
+    weight, marginal = _body_metric(np.asarray(covariance, float), body, transfer, pose_covariance)
+    if shared is None or shared.jacobian.shape[-1] == 0:
+        return weight, marginal
+    values, vectors = np.linalg.eigh(0.5 * (shared.covariance + shared.covariance.T))
+    root = vectors * np.sqrt(np.maximum(values, 0.0))                      # C = root root'
+    factor = shared.jacobian @ root                                        # (N, 3, m)
+    marginal = marginal + factor @ np.swapaxes(factor, -1, -2)
+    return LowRankMetric(weight, factor.reshape(-1, factor.shape[-1])), marginal
+
+
+def shared_landmark_error(transfer: np.ndarray | None, body: np.ndarray, upright: SharedError | None,
+                          final: SharedError | None) -> SharedError | None:
+    """The registrations' common error on N final landmarks: ``M = [A J_U[body], J_F]``, ``C = diag(C_U, C_F)``.
+
+    transfer : (N, 3, 6) (:func:`upright_transfer`); upright : jacobian (B, 6, m) per upright pose;
+    final : jacobian (N, 3, m') per final landmark (registered readings). None where absent.
+    """
+    parts = []
+    if upright is not None:
+        parts.append((transfer @ upright.jacobian[body], upright.covariance))
+    if final is not None:
+        parts.append((np.asarray(final.jacobian, float), final.covariance))
+    if not parts:
+        return None
+    return SharedError(np.concatenate([j for j, _ in parts], axis=-1), block_diag(*[c for _, c in parts]))
+
+
+def _body_metric(covariance, body, transfer, pose_covariance):
+    """(sparse S_eff^-1 block-diagonal by body, marginal blocks) of ``S + A Sigma_U A'``."""
     if transfer is None or pose_covariance is None:
         return whitening(covariance), covariance
     body = np.asarray(body)

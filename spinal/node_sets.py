@@ -20,6 +20,7 @@ from geometry.nodes import (
     build_node_sets,
     consistency_table,
     primary_table,
+    registration_table,
     secondary_table,
 )
 from geometry.pose import FitStatus
@@ -212,8 +213,9 @@ class NodesRun:
         return [self.readings.postures[k] for k in self.chosen.indices]
 
     def tables(self):
-        """(primary, secondary, consistency) DataFrames (schemas in docs/geometry.md)."""
-        return primary_table(self.nodes), secondary_table(self.nodes), consistency_table(self.nodes, self.labels)
+        """(primary, secondary, consistency, registration) DataFrames (schemas in docs/geometry.md)."""
+        return (primary_table(self.nodes), secondary_table(self.nodes), consistency_table(self.nodes, self.labels),
+                registration_table(self.nodes, self.labels, self.chosen.steps))
 
     def summary(self) -> list[str]:
         """Warnings (nearly collinear landmarks) and the per-posture summary lines."""

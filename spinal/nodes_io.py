@@ -9,6 +9,9 @@ Schemas (docs/geometry.md):
 * secondary.csv: step, landmark, body, X_mm, Y_mm, Z_mm.
 * consistency.csv: posture, body, landmark, distance_change_mm, flagged (a row whose landmark is
   the body name summarises the body).
+* registration.csv: posture, step, X_mm, Y_mm, Z_mm, qw, qx, qy, qz and the 21 covariance terms:
+  each measured posture's registration onto the sacrum and pelvis (``measured = G @ upright + g``)
+  and its 6x6 covariance, the error common to all of the posture's poses.
 """
 
 from __future__ import annotations
@@ -17,12 +20,19 @@ from pathlib import Path
 
 import pandas as pd
 
-from geometry.nodes import CONSISTENCY_COLUMNS, COVARIANCE_COLUMNS, PRIMARY_COLUMNS, SECONDARY_COLUMNS
+from geometry.nodes import (
+    CONSISTENCY_COLUMNS,
+    COVARIANCE_COLUMNS,
+    PRIMARY_COLUMNS,
+    REGISTRATION_COLUMNS,
+    SECONDARY_COLUMNS,
+)
 from spinal import bounds
 from spinal.output import write_texts_atomic
 from spinal.tables import Column, read_table
 
 PRIMARY_FILE, SECONDARY_FILE, CONSISTENCY_FILE = "primary.csv", "secondary.csv", "consistency.csv"
+REGISTRATION_FILE = "registration.csv"
 
 PRIMARY_SCHEMA = (
     (Column("step", "int", minimum=0), Column("body", "str"))
@@ -33,6 +43,12 @@ PRIMARY_SCHEMA = (
 )
 SECONDARY_SCHEMA = (Column("step", "int", minimum=0), Column("landmark", "str"), Column("body", "str"),
                     *(Column(c, magnitude=bounds.WORLD_MM) for c in ("X_mm", "Y_mm", "Z_mm")))
+REGISTRATION_SCHEMA = (
+    (Column("posture", "str"), Column("step", "int", minimum=0))
+    + tuple(Column(c, magnitude=bounds.WORLD_MM) for c in ("X_mm", "Y_mm", "Z_mm"))
+    + tuple(Column(c) for c in ("qw", "qx", "qy", "qz"))
+    + tuple(Column(c) for c in COVARIANCE_COLUMNS)
+)
 CONSISTENCY_SCHEMA = (Column("posture", "str"), Column("body", "str"), Column("landmark", "str"),
                       Column("distance_change_mm", minimum=0), Column("flagged", "bool"))
 
@@ -43,11 +59,11 @@ def table_text(frame: pd.DataFrame, columns) -> str:
 
 
 def write_node_tables(folder: str | Path, primary: pd.DataFrame, secondary: pd.DataFrame,
-                      consistency: pd.DataFrame) -> list[Path]:
-    """Write primary.csv, secondary.csv and consistency.csv into ``folder``.
+                      consistency: pd.DataFrame, registration: pd.DataFrame | None = None) -> list[Path]:
+    """Write primary.csv, secondary.csv, consistency.csv (and registration.csv) into ``folder``.
 
-    All three are written to temporary files in the folder first; only when all three are
-    complete are they renamed over the old ones, so a failure leaves the earlier set untouched.
+    All are written to temporary files in the folder first; only when all are complete are they
+    renamed over the old ones, so a failure leaves the earlier set untouched.
     """
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
@@ -55,6 +71,8 @@ def write_node_tables(folder: str | Path, primary: pd.DataFrame, secondary: pd.D
     texts = {PRIMARY_FILE: table_text(primary, PRIMARY_COLUMNS),
              SECONDARY_FILE: table_text(secondary, SECONDARY_COLUMNS),
              CONSISTENCY_FILE: table_text(consistency, CONSISTENCY_COLUMNS)}
+    if registration is not None:
+        texts[REGISTRATION_FILE] = table_text(registration, REGISTRATION_COLUMNS)
     return write_texts_atomic(folder, texts)
 
 
@@ -71,3 +89,8 @@ def read_secondary(path: str | Path) -> pd.DataFrame:
 def read_consistency(path: str | Path) -> pd.DataFrame:
     """Read and validate consistency.csv (key: posture, landmark)."""
     return read_table(path, CONSISTENCY_SCHEMA, key=("posture", "landmark"), min_rows=0)
+
+
+def read_registration(path: str | Path) -> pd.DataFrame:
+    """Read and validate registration.csv (key: posture; no rows where nothing was measured)."""
+    return read_table(path, REGISTRATION_SCHEMA, key=("posture",), min_rows=0)

@@ -24,10 +24,11 @@ EQUILIBRIUM_TABLES = ("muscle_forces", "muscle_paths", "reactions", "loads", "re
 
 def reconcile_posture(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray, measured: np.ndarray,
                       covariance: np.ndarray, options: ReconcileOptions, progress: bool = False,
-                      upright_covariance: np.ndarray | None = None) -> Reconciliation:
+                      upright_covariance: np.ndarray | None = None, **registrations) -> Reconciliation:
     """Reconcile the final step of node-set poses (S, B, ...) with the final posture's landmarks (L, 3);
-    ``upright_covariance`` (B, 6, 6): the upright poses' (None: exact); ``progress``: a progress bar (on a
-    terminal) over the SE reconciliations."""
+    ``upright_covariance`` (B, 6, 6): the upright poses' (None: exact); ``registrations``:
+    ``upright_registration`` and ``final_registration`` of :func:`solve.reconcile.reconcile`;
+    ``progress``: a progress bar (on a terminal) over the SE reconciliations."""
     from tqdm import tqdm
 
     options = ReconcileOptions(**{**options.__dict__, "n_steps": len(positions) - 1})
@@ -35,7 +36,7 @@ def reconcile_posture(model: CompleteModel, positions: np.ndarray, rotations: np
               disable=None if progress and options.se_samples else True) as bar:
         return reconcile(model, (positions[0], rotations[0]), (positions[-1], rotations[-1]), measured, covariance,
                          options, progress=lambda done, total: bar.update(done - bar.n),
-                         upright_covariance=upright_covariance)
+                         upright_covariance=upright_covariance, **registrations)
 
 
 def pose_table(model: CompleteModel, positions: np.ndarray, rotations: np.ndarray) -> pd.DataFrame:
@@ -139,6 +140,8 @@ def summary_lines(numbers: dict) -> list[str]:
                      f"{', '.join(numbers['suspects']) or 'none'}")
     if "se_method" in numbers:
         lines.append(f"reconcile: group-force SEs: {numbers['se_method']}")
+    if "upright_error" in numbers:
+        lines.append(f"reconcile: the upright's error: {numbers['upright_error']}")
     for g in numbers["groups"]:
         if (g["reconciled_force_N"] or 0) > 0 or (g.get("slack_lp_force_N") or 0) > 0:
             slack = f" (slack LP {_shown(g['slack_lp_force_N'], '.1f')} N)" if "slack_lp_force_N" in g else ""
@@ -185,30 +188,71 @@ _DIAGONAL = [int(k) for k in np.flatnonzero(np.equal(*np.triu_indices(6)))]   # 
 def step_covariance(primary: pd.DataFrame, step: int, bodies: pd.DataFrame) -> np.ndarray:
     """(B, 6, 6) pose covariances of one step of primary.csv in bodies.csv order (zero where absent);
     InputError naming the row of one that is not positive semi-definite."""
-    from geometry.nodes import COVARIANCE_COLUMNS
-    from spinal.tables import row_error
-
     position = {body: i for i, body in enumerate(bodies["body"])}
-    rows, cols = np.triu_indices(6)
     out = np.zeros((len(bodies), 6, 6))
     for index in np.flatnonzero((primary["step"] == step).to_numpy()):
         body = primary["body"].iloc[index]
-        if body not in position:
-            continue
-        block = np.zeros((6, 6))
-        block[rows, cols] = block[cols, rows] = primary[list(COVARIANCE_COLUMNS)].iloc[index].to_numpy(float)
-        values, vectors = np.linalg.eigh(block)
-        if values[0] < -1e-9 * max(np.abs(block).max(), 1e-300):
-            column = COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vectors[:, 0])))]]  # the term most involved
-            raise row_error(primary, int(index), column, f"the pose covariance of {body} is not positive "
-                            "semi-definite", expected="eigenvalues >= 0", found=f"smallest {values[0]:.3g}")
-        out[position[body]] = block
+        if body in position:
+            out[position[body]] = covariance_block(primary, int(index), f"the pose covariance of {body}")
     return out
 
 
-def final_readings(path, subject, label: str) -> tuple[np.ndarray, np.ndarray]:
+def covariance_block(table: pd.DataFrame, index: int, what: str) -> np.ndarray:
+    """The (6, 6) covariance of row ``index`` of a table with the 21 ``cov_*`` columns; InputError naming
+    the row and the term most involved when it is not positive semi-definite."""
+    from geometry.nodes import COVARIANCE_COLUMNS
+    from spinal.tables import row_error
+
+    rows, cols = np.triu_indices(6)
+    block = np.zeros((6, 6))
+    block[rows, cols] = block[cols, rows] = table[list(COVARIANCE_COLUMNS)].iloc[index].to_numpy(float)
+    values, vectors = np.linalg.eigh(block)
+    if values[0] < -1e-9 * max(np.abs(block).max(), 1e-300):
+        column = COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vectors[:, 0])))]]  # the term most involved
+        raise row_error(table, index, column, f"{what} is not positive semi-definite", expected="eigenvalues >= 0",
+                        found=f"smallest {values[0]:.3g}")
+    return block
+
+
+def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.ndarray) -> tuple[dict, str]:
+    """The upright's error as the keywords of :func:`solve.reconcile.reconcile`, and how it was counted,
+    from the upright's (step 0) row of the nodes' registration.csv (:func:`registered_upright`); without
+    it (node sets of an earlier version) the pose covariances stay as they are, each body counting its
+    own copy of the registration's error (conservative)."""
+    from geometry.rotations import quaternion_to_matrix
+    from spinal.nodes_io import REGISTRATION_FILE, read_registration
+
+    path = Path(nodes_dir) / REGISTRATION_FILE
+    table = read_registration(path) if path.is_file() else None
+    rows = [] if table is None else np.flatnonzero((table["step"] == 0).to_numpy())
+    if not len(rows):
+        return ({"upright_covariance": covariance},
+                f"upright pose covariances per body ({REGISTRATION_FILE} without step 0, or absent)")
+    index = int(rows[0])
+    registration = (quaternion_to_matrix(table[["qw", "qx", "qy", "qz"]].iloc[index].to_numpy(float)),
+                    covariance_block(table, index, "the registration covariance"))
+    return registered_upright(covariance, positions, registration), UPRIGHT_COUNTED
+
+
+UPRIGHT_COUNTED = "upright fits' own covariances and their registration's common error"
+
+
+def registered_upright(covariance: np.ndarray, positions: np.ndarray, registration) -> dict:
+    """Keywords ``upright_covariance`` (the fits' own) and ``upright_registration`` of
+    :func:`solve.reconcile.reconcile` from the node sets' step-0 covariances (B, 6, 6), poses (B, 3) mm and
+    the upright's registration (G (3, 3), Sigma_G (6, 6)); its error is common to all bodies
+    (geometry.nodes.split_registration_share)."""
+    from geometry.nodes import split_registration_share
+    from solve.reconcile_metric import SharedError
+
+    own, jacobian = split_registration_share(covariance, positions, *registration)
+    return {"upright_covariance": own, "upright_registration": SharedError(jacobian, registration[1])}
+
+
+def final_readings(path, subject, label: str):
     """Measured landmarks (L, 3) and covariances (L, 3, 3) of one posture of LANDMARKS.csv, registered on
-    its sacrum and pelvis landmarks into the upright frame (as ``spinal nodes`` registers its poses)."""
+    its sacrum and pelvis landmarks into the upright frame (as ``spinal nodes`` registers its poses),
+    with the registration's common error: geometry.nodes.RegisteredReadings."""
     from geometry.nodes import NodeInputError, body_model, upright_frame_readings
     from spinal.errors import InputError
     from spinal.landmarks_io import read_landmarks, readings_error
@@ -243,15 +287,23 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
                                 se_samples)
     positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
-    measured, covariance = final_readings(landmarks_path, subject, final)
+    errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance)
+    readings = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
     slack = model.run(positions, rotations, flexion_fraction=1.0, tables=False)
-    rec = reconcile_posture(model, positions, rotations, measured, covariance, options, progress=True,
-                            upright_covariance=upright_covariance)
-    numbers = summary_numbers(model, rec, slack, final)
+    rec = reconcile_posture(model, positions, rotations, readings.points, readings.covariance, options,
+                            progress=True, final_registration=final_error(readings), **errors)
+    numbers = summary_numbers(model, rec, slack, final) | {"upright_error": counted}
     with staged_folder(out, "reconcile") as folder:
         write_reconciled(folder, model, rec, slack, final, numbers)
     return numbers
+
+
+def final_error(readings):
+    """The final readings' registration error as ``final_registration`` of :func:`solve.reconcile.reconcile`."""
+    from solve.reconcile_metric import SharedError
+
+    return SharedError(readings.jacobian, readings.registration_covariance)
 
 
 def reconcile_options(section, gross_error_sd=None, max_iterations=None, se_samples=None) -> ReconcileOptions:

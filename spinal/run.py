@@ -260,7 +260,7 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     reconciled = None
     if config.reconcile.enabled:
         numbers["reconcile"], reconciled = reconcile_run(config, folder, subject, model, positions, rotations, result,
-                                                         nodes_run.nodes.covariance[0])
+                                                         nodes_run)
     if record:
         from spinal.run_record import record_run
         record_run(folder / "recording.rrd", subject, stereo, nodes_run, model, positions, rotations, result, numbers,
@@ -269,24 +269,31 @@ def _run_into(config, folder: Path, record: bool, start: float, compute_nodes, S
     return numbers
 
 
-def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, rotations, result,
-                  upright_covariance=None):
-    """[reconcile]: the final posture reconciled into ``folder/reconciled`` (``upright_covariance`` (B, 6, 6):
-    the upright poses'); its summary numbers and the Reconciliation."""
+def reconcile_run(config: RunConfig, folder: Path, subject, model, positions, rotations, result, nodes_run):
+    """[reconcile]: the final posture reconciled into ``folder/reconciled``, with the upright's error from
+    the node sets (``nodes_run``: spinal.node_sets.NodesRun); its summary numbers and the Reconciliation."""
     from spinal.reconciliation import (
+        UPRIGHT_COUNTED,
+        final_error,
         final_readings,
         reconcile_options,
         reconcile_posture,
+        registered_upright,
         summary_lines,
         write_reconciled,
     )
     from spinal.reconciliation import summary_numbers as reconcile_numbers
 
     label = config.geometry.final_posture
-    measured, covariance = final_readings(folder / "landmarks.csv", subject, label)
-    rec = reconcile_posture(model, positions, rotations, measured, covariance, reconcile_options(config.reconcile),
-                            progress=True, upright_covariance=upright_covariance)
-    numbers = reconcile_numbers(model, rec, result, label)
+    nodes, steps = nodes_run.nodes, list(nodes_run.chosen.steps)     # the run measures step 0: its upright
+    k = steps.index(0)
+    errors = registered_upright(nodes.covariance[0], nodes.translation[0],
+                                (nodes.registration.rotation[k], nodes.registration.covariance[k]))
+    readings = final_readings(folder / "landmarks.csv", subject, label)
+    rec = reconcile_posture(model, positions, rotations, readings.points, readings.covariance,
+                            reconcile_options(config.reconcile), progress=True,
+                            final_registration=final_error(readings), **errors)
+    numbers = reconcile_numbers(model, rec, result, label) | {"upright_error": UPRIGHT_COUNTED}
     write_reconciled(folder / "reconciled", model, rec, result, label, numbers)
     _say(summary_lines(numbers))
     return numbers, rec

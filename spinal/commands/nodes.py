@@ -44,7 +44,8 @@ def register(subparsers) -> None:
     parser.add_argument("--record", metavar="FILE.rrd", default=None,
                         help="also write a rerun recording of this stage (landmarks in the upright frame with "
                              "3-sigma ellipsoids, each body's pose and nodes per step, the summary). Default: none")
-    add_out(parser, "NODES_DIR", "output folder (required): primary.csv, secondary.csv, consistency.csv; each file "
+    add_out(parser, "NODES_DIR", "output folder (required): primary.csv, secondary.csv, consistency.csv, "
+                                 "registration.csv; each file "
                                  "is replaced only when everything succeeded")
     parser.set_defaults(func=run)
 
@@ -54,14 +55,14 @@ def run(args) -> int:
     check_output_folder(args.out, "nodes", "--out")       # before the work, not only before the writing
     result = compute_nodes(args.landmarks, args.subject, steps=args.steps, upright=args.upright, final=args.final,
                            poses=args.poses, mode=args.mode)
-    primary, secondary, consistency = result.tables()
+    tables = result.tables()
     with staged_folder(args.out, "nodes") as folder:
-        write_node_tables(folder, primary, secondary, consistency)
+        write_node_tables(folder, *tables)
     if args.record:
         record_nodes(args.record, result)
     for line in result.summary():
         print(f"spinal nodes: {line}" if line.startswith("warning") else line,
               file=sys.stderr if line.startswith("warning") else sys.stdout)
     print(f"node sets for steps 0..{int(result.nodes.steps[-1])} -> {args.out}/primary.csv, secondary.csv, "
-          f"consistency.csv")
+          f"consistency.csv, registration.csv")
     return 0

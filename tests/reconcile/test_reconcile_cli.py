@@ -70,13 +70,16 @@ def small_config_text() -> str:
 def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, monkeypatch):
     """`spinal run` with [reconcile] enabled on the film readings of the small truth: it converges, the
     equilibrium holds without slack, summary.json carries the test and the group forces, and the
-    upright's pose covariances (those of nodes/primary.csv, step 0) enter the metric."""
+    upright's error enters the metric: the fits' own pose covariances, which with the upright
+    registration's common error (registration.csv, step 0) make those of nodes/primary.csv, and the
+    final readings' registration error."""
     import spinal.reconciliation as stage
+    from spinal.reconciliation import UPRIGHT_COUNTED, covariance_block
 
     passed, real = [], stage.reconcile_posture
 
     def spy(*args, **keywords):
-        passed.append(keywords.get("upright_covariance"))
+        passed.append(keywords)
         return real(*args, **keywords)
 
     monkeypatch.setattr(stage, "reconcile_posture", spy)
@@ -85,15 +88,24 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     out = tmp_path / "out"
     primary = pd.read_csv(out / "nodes" / "primary.csv")
     upright = primary[primary["step"] == 0].set_index("body")
+    registration = pd.read_csv(out / "nodes" / "registration.csv")
     bodies = pd.read_csv(SAMPLE / "bodies.csv", comment="#")["body"]
-    assert len(passed) == 1 and passed[0].shape == (len(bodies), 6, 6)
+    assert len(passed) == 1
+    own, shared = passed[0]["upright_covariance"], passed[0]["upright_registration"]
+    assert own.shape == shared.jacobian.shape == (len(bodies), 6, 6)
+    assert np.allclose(shared.covariance, covariance_block(registration, int(np.flatnonzero(registration["step"] == 0)[0]),
+                                                           "registration"), rtol=1e-12, atol=0)
+    total = own + shared.jacobian @ shared.covariance @ np.swapaxes(shared.jacobian, 1, 2)
     for i, body in enumerate(bodies):
         expected = upright.loc[body, "cov_tx_tx_mm2"] if body in upright.index else 0.0
-        assert np.isclose(passed[0][i, 0, 0], expected, rtol=1e-12, atol=0), body
-    assert (passed[0][:, 0, 0] > 0).sum() >= 17
+        assert np.isclose(total[i, 0, 0], expected, rtol=1e-9, atol=0), body
+        assert own[i, 0, 0] < 0.95 * expected or expected == 0.0, body
+    assert (own[:, 0, 0] > 0).sum() >= 17
+    final = passed[0]["final_registration"]
+    assert final.jacobian.shape[1:] == (3, 6) and final.covariance.shape == (6, 6) and final.covariance[0, 0] > 0
     assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
     block = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)["reconcile"]
-    assert block["status"] == "converged"
+    assert block["status"] == "converged" and block["upright_error"] == UPRIGHT_COUNTED
     assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
     residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
     assert residuals["slack"].abs().max() < 1e-6
@@ -169,13 +181,16 @@ def test_a_patient_who_moved_between_the_films_is_registered(exact, tmp_path):
 def test_noisy_readings_reconcile_alike_wherever_the_patient_stood(exact, tmp_path):
     """Noisy readings of both postures (anisotropic covariance), and the same with the final posture moved
     rigidly: the registered readings and their turned covariances give the same chi-square and normalised
-    adjustments; and the command's chi-square is that of ``reconcile`` given the upright fit's covariances
-    (which change it: without them it is larger)."""
+    adjustments; and the command's chi-square is that of ``reconcile`` given the upright fits' own
+    covariances and both registrations' common errors, which change it: without the upright's error it
+    is larger, with each body counting its own copy of the registration's error (as before) different."""
     from solve.chain import CompleteModel
     from solve.reconcile import ReconcileOptions, reconcile
     from spinal.config import chain_settings, load_config
     from spinal.landmarks_io import read_landmarks
+    from geometry.nodes import upright_frame_readings
     from spinal.node_sets import compute_nodes
+    from spinal.reconciliation import final_error, registered_upright
     from spinal.subject import load_subject
 
     frame = pd.read_csv(exact / "landmarks.csv")
@@ -194,12 +209,16 @@ def test_noisy_readings_reconcile_alike_wherever_the_patient_stood(exact, tmp_pa
     nodes = compute_nodes(tmp_path / "still" / "landmarks.csv", subject, upright="small.0", final="small.1").nodes
     readings = read_landmarks(tmp_path / "still" / "landmarks.csv", list(subject.landmarks["landmark"]))
     k = readings.postures.index("small.1")
-    measured, cov = nodes.registered_landmarks(readings.measured[k], readings.covariance[k], 1)
+    final = upright_frame_readings(nodes.model, readings.measured[k], readings.covariance[k])
     model = CompleteModel.from_subject(subject, chain_settings(load_config(SAMPLE / "consistent" / "run_small.toml")))
     pose = (nodes.translation, nodes.rotation)
-    direct = [reconcile(model, (pose[0][0], pose[1][0]), (pose[0][-1], pose[1][-1]), measured, cov,
-                        ReconcileOptions(), upright_covariance=u).statistics.chi2 for u in (nodes.covariance[0], None)]
-    assert np.isclose(still["chi2"], direct[0], rtol=1e-6) and direct[1] > 1.05 * direct[0]
+    registered = registered_upright(nodes.covariance[0], nodes.translation[0],
+                                    (nodes.registration.rotation[0], nodes.registration.covariance[0]))
+    cases = [registered | {"final_registration": final_error(final)}, {"upright_covariance": nodes.covariance[0]}, {}]
+    direct = [reconcile(model, (pose[0][0], pose[1][0]), (pose[0][-1], pose[1][-1]), final.points, final.covariance,
+                        ReconcileOptions(), **errors).statistics.chi2 for errors in cases]
+    assert np.isclose(still["chi2"], direct[0], rtol=1e-6) and direct[2] > 1.05 * direct[0]
+    assert abs(direct[1] - direct[0]) > 1e-3 * direct[0]
 
 
 def _reconcile_args(nodes, landmarks, out):
