@@ -93,8 +93,8 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     assert len(passed) == 1
     own, shared = passed[0]["upright_covariance"], passed[0]["upright_registration"]
     assert own.shape == shared.jacobian.shape == (len(bodies), 6, 6)
-    assert np.allclose(shared.covariance, covariance_block(registration, int(np.flatnonzero(registration["step"] == 0)[0]),
-                                                           "registration"), rtol=1e-12, atol=0)
+    row = int(np.flatnonzero(registration["step"] == 0)[0])
+    assert np.allclose(shared.covariance, covariance_block(registration, row, "registration"), rtol=1e-12, atol=0)
     total = own + shared.jacobian @ shared.covariance @ np.swapaxes(shared.jacobian, 1, 2)
     for i, body in enumerate(bodies):
         expected = upright.loc[body, "cov_tx_tx_mm2"] if body in upright.index else 0.0
@@ -184,11 +184,11 @@ def test_noisy_readings_reconcile_alike_wherever_the_patient_stood(exact, tmp_pa
     adjustments; and the command's chi-square is that of ``reconcile`` given the upright fits' own
     covariances and both registrations' common errors, which change it: without the upright's error it
     is larger, with each body counting its own copy of the registration's error (as before) different."""
+    from geometry.nodes import upright_frame_readings
     from solve.chain import CompleteModel
     from solve.reconcile import ReconcileOptions, reconcile
     from spinal.config import chain_settings, load_config
     from spinal.landmarks_io import read_landmarks
-    from geometry.nodes import upright_frame_readings
     from spinal.node_sets import compute_nodes
     from spinal.reconciliation import final_error, registered_upright
     from spinal.subject import load_subject
