@@ -7,7 +7,7 @@ import pandas as pd
 import pytest
 
 from spinal import cli
-from spinal.nodes_io import read_consistency, read_primary, read_secondary
+from spinal.nodes_io import read_consistency, read_primary, read_registration, read_secondary
 from spinal.output import write_marker
 from spinal.subject import load_subject
 
@@ -261,3 +261,31 @@ def test_malformed_primary_tables(defect, column, tmp_path, capsys):
     bad = write(defect(primary), tmp_path / "bad_primary.csv")
     with pytest.raises(InputError, match=f"bad_primary.csv: .*column '{column}'"):
         read_primary(bad)
+
+
+def test_registration_table_is_written_and_read(tmp_path, capsys):
+    """registration.csv: one row per measured posture, its step, a near-identity registration for a patient
+    who did not move, and a positive 6x6 covariance."""
+    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
+    assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
+    table = read_registration(tmp_path / "nodes" / "registration.csv")
+    assert list(table["posture"]) == ["flexion.0", "flexion.1"] and list(table["step"]) == [0, 1]
+    assert np.abs(table[["X_mm", "Y_mm", "Z_mm"]].to_numpy()).max() < 0.5
+    assert (table["qw"].abs() > 0.9999).all()
+    assert (table[["cov_tx_tx_mm2", "cov_ry_ry_rad2"]] > 0).all().all()
+
+
+@pytest.mark.parametrize("defect, column", [
+    (lambda f: f.drop(columns=["cov_tx_ty_mm2"]), "cov_tx_ty_mm2"),
+    (lambda f: f.assign(qw=f.qw.astype(object).where(f.index != 1, "one")), "qw"),
+    (lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "posture"),
+    (lambda f: f.assign(step=f.step.astype(object).where(f.index != 0, "1.5")), "step"),
+], ids=["missing_covariance", "text", "duplicate", "fractional_step"])
+def test_malformed_registration_tables(defect, column, tmp_path, capsys):
+    from spinal.errors import InputError
+    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
+    assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
+    table = pd.read_csv(tmp_path / "nodes" / "registration.csv")
+    bad = write(defect(table), tmp_path / "bad_registration.csv")
+    with pytest.raises(InputError, match=f"bad_registration.csv: .*column '{column}'"):
+        read_registration(bad)

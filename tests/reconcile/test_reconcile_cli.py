@@ -250,3 +250,32 @@ def test_a_final_posture_without_ground_landmarks_is_one_line_error(exact, tmp_p
     assert ground.sum() >= 3 and code == 2 and len(err.splitlines()) == 1
     assert "landmarks.csv" in err and "small.1" in err and "sacrum" in err and "row" in err
     assert "found 0" in err and not (tmp_path / "out").exists()
+
+
+def test_node_sets_without_registration_count_the_upright_per_body(exact, tmp_path, capsys):
+    """Node sets of an earlier version (no registration.csv) are still reconciled, their upright pose
+    covariances each carrying the registration's error, and the summary says how it was counted."""
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    (tmp_path / "nodes" / "registration.csv").unlink()
+    assert main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out")) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert "per body" in summary["upright_error"] and summary["status"] == "converged"
+    assert "the upright's error: upright pose covariances per body" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("column, value, words", [("cov_rx_rx_rad2", -1.0, "not positive semi-definite"),
+                                                  ("qw", "x", "qw")], ids=["not_psd", "text"])
+def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, column, value, words):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    table = pd.read_csv(tmp_path / "nodes" / "registration.csv")
+    table[column] = table[column].astype(object)
+    table.loc[0, column] = value
+    table.to_csv(tmp_path / "nodes" / "registration.csv", index=False)
+    code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "registration.csv" in err and words in err
+    assert "row" in err and column in err and not (tmp_path / "out").exists()
