@@ -38,6 +38,7 @@ QP_ITERATION_LIMIT = 20000  # HiGHS QP iterations per step at most (0.1 mm: medi
 QP_TIME_LIMIT_S = 10.0      # and seconds (a backstop; at 1e-4 mm noise one QP ran into HiGHS's default 60 s)
 PIN_WEIGHT = 1e5          # a pinned bar's quadratic penalty over the largest curvature (step_program)
 RETRY_PROXIMAL = 1e-4   # per N^2: added to prox when HiGHS's QP solver fails on a degenerate, ill-conditioned step
+SCALED_CURVATURE = 1e4  # a strand's curvature at most, in the scaled variables of the last try (_solve_scaled)
 
 
 class Elimination(NamedTuple):
@@ -153,11 +154,16 @@ def solve_step(solver: HighsSolver, elimination: Elimination, program: LinearPro
     absolute tolerances forbid scaling the usual 1e4-1e8 down further).  With prox = 1e-6 the
     Hessian's condition number is about 1e6 or more, and at a degenerate vertex (bounds reached with
     zero multipliers) HiGHS's QP solver can report such a convex QP "unbounded"; it is then solved
-    once more with prox raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests).
+    once more with prox raised by ``RETRY_PROXIMAL`` (a tiny toy case in the tests). Should that
+    fail too, it is solved in scaled forces (:func:`_solve_scaled`): with 1 mm noise on both
+    postures the Hessian's diagonal spanned 1e-3 to 2e15 (condition number 5e21) and HiGHS reported
+    "solve error" on both tries at every damping, where the scaled QP solves at once.
     """
     solution = _solve(solver, program, 0.0)
     if not solution.optimal and solution.status != "infeasible":
         solution = _solve(solver, program, 2.0 * RETRY_PROXIMAL)
+    if not solution.optimal and solution.status != "infeasible":
+        solution = _solve_scaled(solver, program)
     if not solution.optimal:
         return QPStep(solution.status, np.full(len(elimination.q), np.nan), np.full(program.shape[1], np.nan))
     dx = elimination.P @ solution.x + elimination.q
@@ -175,6 +181,26 @@ def _solve(solver: HighsSolver, program: LinearProgram, extra_curvature: float):
         return solver.solve(replace(program, hessian=hessian / unit, cost=program.cost / unit))
     except ValueError:
         return _Refused()
+
+
+def _solve_scaled(solver: HighsSolver, program: LinearProgram):
+    """HiGHS on ``program`` in the variables ``z = dF / d``, ``d = min(1, (SCALED_CURVATURE / H_ii)^1/2)``
+    (the stiff strands' curvature brought down to ``SCALED_CURVATURE``, the others left as they are),
+    the solution mapped back to dF.  Full Jacobi scaling (unit curvature on every strand) blew up the
+    strands no landmark sees (curvature 2 prox) and HiGHS failed on an ordinary step with it."""
+    scale = np.minimum(1.0, np.sqrt(SCALED_CURVATURE / np.maximum(program.hessian.diagonal(), 1e-300)))
+    turn = sp.diags(scale, format="csc")
+    scaled = replace(program, matrix=sp.csc_matrix(program.matrix @ turn), col_lower=program.col_lower / scale,
+                     col_upper=program.col_upper / scale, cost=program.cost * scale,
+                     hessian=sp.csc_matrix(turn @ program.hessian @ turn))
+    solution = _solve(solver, scaled, 0.0)
+    return _Scaled(solution.status, solution.optimal, solution.x * scale if solution.optimal else None)
+
+
+class _Scaled(NamedTuple):
+    status: str
+    optimal: bool
+    x: np.ndarray | None
 
 
 class _Refused(NamedTuple):

@@ -163,6 +163,31 @@ def test_step_at_the_damping_limit_is_solved_not_refused(noisy_start):
     assert np.abs(step.dx).max() < 1e-3                                  # the damping holds the posture
 
 
+def test_a_qp_highs_fails_twice_is_solved_in_scaled_forces(noisy_start, monkeypatch):
+    """Where HiGHS fails on the QP and on its retry, the Jacobi-scaled QP (unit curvature per strand) is
+    solved and mapped back: the same step as the unscaled QP where that one solves."""
+    import solve.reconcile_qp as qp_module
+
+    fit, (positions, rotations), forces = noisy_start
+    elimination, program, plain = _step(fit, positions, rotations, forces)
+    assert plain.optimal
+    real, calls = qp_module._solve, []
+
+    def failing_twice(solver, program, extra):
+        calls.append(extra)
+        if len(calls) <= 2:
+            return qp_module._Refused("solve error")
+        return real(solver, program, extra)
+
+    monkeypatch.setattr(qp_module, "_solve", failing_twice)
+    step = solve_step(HighsSolver(warm_start=False), elimination, program)
+    assert len(calls) == 3 and step.optimal
+    scale = np.abs(plain.df).max()
+    np.testing.assert_allclose(step.df, plain.df, rtol=0, atol=1e-4 * scale)
+    np.testing.assert_allclose(step.dx, plain.dx, rtol=0, atol=1e-4 * np.abs(plain.dx).max())
+    assert (forces + step.df).min() >= -1e-9 * scale
+
+
 def test_a_model_highs_refuses_is_a_status():
     elimination = eliminate(np.eye(1), np.ones((1, 2)), np.zeros(1))
     coupling = (np.array([[1.0, 0.0]]), np.array([-np.inf]), np.array([np.inf]))
