@@ -41,7 +41,14 @@ from geometry.rotations import rotvec_to_matrix
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
 from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
-from solve.reconcile_metric import SharedError, dense, effective_metric, shared_landmark_error, upright_transfer
+from solve.reconcile_metric import (
+    SharedError,
+    checked_errors,
+    dense,
+    effective_metric,
+    shared_landmark_error,
+    upright_transfer,
+)
 from solve.reconcile_qp import (
     eliminate,
     equilibrium_multipliers,
@@ -483,59 +490,6 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
         out = replace(out, statistics=_sampled_statistics(model, upright, out, measured, covariance, options,
                                                           progress, errors))
     return out
-
-
-def checked_pose_covariance(covariance, n_bodies: int) -> np.ndarray:
-    """(B, 6, 6) upright pose covariances, or ValueError naming what is wrong."""
-    return checked_blocks(covariance, (n_bodies, 6, 6), "upright_covariance", "body")
-
-
-def checked_blocks(covariance, shape: tuple, name: str, item: str) -> np.ndarray:
-    """Covariance blocks of ``shape`` (n, k, k): finite, symmetric, positive semi-definite, or ValueError
-    naming ``name`` and the ``item`` at fault."""
-    covariance = np.asarray(covariance, float)
-    k = shape[-1]
-    if covariance.shape != tuple(shape):
-        raise ValueError(f"{name}: expected {tuple(shape)}, found {covariance.shape}")
-    if not np.isfinite(covariance).all():
-        raise ValueError(f"{name}: expected finite values, found NaN or inf")
-    size = np.abs(covariance).max(axis=(1, 2), initial=0.0)
-    asymmetry = np.abs(covariance - np.swapaxes(covariance, 1, 2)).max(axis=(1, 2), initial=0.0)
-    if np.any(asymmetry > 1e-9 * size + 1e-15):
-        b = int(np.argmax(asymmetry))
-        raise ValueError(f"{name}: expected symmetric {k}x{k} blocks, found {item} {b} asymmetric by "
-                         f"{asymmetry[b]:.3g}")
-    smallest = np.linalg.eigvalsh(covariance)[:, 0] if k else np.zeros(len(covariance))
-    negative = smallest < -1e-9 * size
-    if negative.any():
-        b = int(np.flatnonzero(negative)[0])
-        raise ValueError(f"{name}: expected positive semi-definite {k}x{k} blocks, found {item} {b} "
-                         f"with eigenvalue {smallest[b]:.3g}")
-    return covariance
-
-
-def checked_errors(upright_covariance, upright_registration, final_registration, n_bodies: int,
-                   measured: np.ndarray) -> dict:
-    """The upright's and the registrations' errors checked (ValueError naming what is wrong), as the
-    keywords of :func:`reconcile`."""
-    errors = {"upright_covariance": None if upright_covariance is None
-              else checked_pose_covariance(upright_covariance, n_bodies)}
-    read = np.isfinite(measured).all(axis=1)
-    for name, shared, rows in (("upright_registration", upright_registration, (n_bodies, 6)),
-                               ("final_registration", final_registration, (len(measured), 3))):
-        if shared is None:
-            errors[name] = None
-            continue
-        jacobian, cov = np.asarray(shared.jacobian, float), np.asarray(shared.covariance, float)
-        if jacobian.ndim != 3 or jacobian.shape[:2] != rows:
-            raise ValueError(f"{name}: expected a jacobian ({rows[0]}, {rows[1]}, m), found {jacobian.shape}")
-        m = jacobian.shape[2]
-        cov = checked_blocks(cov[None], (1, m, m), f"{name} covariance", "block")[0]
-        used = jacobian if name == "upright_registration" else jacobian[read]
-        if not np.isfinite(used).all():
-            raise ValueError(f"{name}: expected a finite jacobian (on the measured landmarks), found NaN or inf")
-        errors[name] = SharedError(np.where(np.isfinite(jacobian), jacobian, 0.0), cov)
-    return errors
 
 
 def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliation, measured, covariance,

@@ -151,8 +151,11 @@ def summary_lines(numbers: dict) -> list[str]:
 
 
 def _shown(value, spec: str) -> str:
-    """A number of the summary (None where it was not finite) as text."""
-    return "n/a" if value is None else format(value, spec)
+    """A number of the summary (None where it was not finite) as text; no "-0.0" for a rounded zero."""
+    if value is None:
+        return "n/a"
+    text = format(value, spec)
+    return format(0.0, spec) if float(text) == 0.0 else text
 
 
 def write_reconciled(folder: Path, model: CompleteModel, rec: Reconciliation, slack: ChainResult | None,

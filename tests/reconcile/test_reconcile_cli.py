@@ -279,3 +279,15 @@ def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, col
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "registration.csv" in err and words in err
     assert "row" in err and column in err and not (tmp_path / "out").exists()
+
+
+def test_summary_lines_show_a_rounded_zero_without_a_sign_and_a_missing_number_as_na():
+    from spinal.reconciliation import summary_lines
+
+    numbers = {"status": "converged", "message": "", "steps": 3, "relative_residual": None,
+               "groups": [{"group": "internal_oblique", "reconciled_force_N": -1e-9, "reconciled_se_N": 1.24,
+                           "slack_lp_force_N": 563.8}]}
+    lines = summary_lines(numbers)
+    assert "residual n/a of the largest load" in lines[0]
+    assert lines[1].split()[2] == "0.0" and "-0.0" not in lines[1]
+    assert "+- 1.2 N (slack LP 563.8 N)" in lines[1]
