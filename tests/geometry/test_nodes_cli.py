@@ -247,20 +247,29 @@ def test_failed_write_leaves_the_earlier_tables(tmp_path, capsys, monkeypatch):
     assert {p.name: p.read_text() for p in (tmp_path / "nodes").iterdir()} == before
 
 
-@pytest.mark.parametrize("defect, column", [
-    (lambda f: f.drop(columns=["cov_rz_rz_rad2"]), "cov_rz_rz_rad2"),
-    (lambda f: f.assign(X_mm=f.X_mm.astype(object).where(f.index != 2, "nan")), "X_mm"),
-    (lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "step,body"),
-    (lambda f: f.assign(step=f.step.where(f.index != 4, -1)), "step"),
-], ids=["missing_covariance", "nan", "duplicate", "negative_step"])
-def test_malformed_primary_tables(defect, column, tmp_path, capsys):
+@pytest.mark.parametrize("table, defect, column", [
+    ("primary", lambda f: f.drop(columns=["cov_rz_rz_rad2"]), "cov_rz_rz_rad2"),
+    ("primary", lambda f: f.assign(X_mm=f.X_mm.astype(object).where(f.index != 2, "nan")), "X_mm"),
+    ("primary", lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "step,body"),
+    ("primary", lambda f: f.assign(step=f.step.where(f.index != 4, -1)), "step"),
+    ("registration", lambda f: f.drop(columns=["cov_tx_ty_mm2"]), "cov_tx_ty_mm2"),
+    ("registration", lambda f: f.assign(qw=f.qw.astype(object).where(f.index != 1, "one")), "qw"),
+    ("registration", lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "posture"),
+    ("registration", lambda f: f.assign(step=f.step.astype(object).where(f.index != 0, "1.5")), "step"),
+], ids=["primary_missing_covariance", "primary_nan", "primary_duplicate", "primary_negative_step",
+        "registration_missing_covariance", "registration_text", "registration_duplicate",
+        "registration_fractional_step"])
+def test_malformed_node_tables(table, defect, column, tmp_path, capsys):
+    """primary.csv and registration.csv as spinal nodes wrote them, each spoilt once: a one-line error
+    naming the file and the column."""
     from spinal.errors import InputError
+    reader = {"primary": read_primary, "registration": read_registration}[table]
     path = write(good_frame(), tmp_path / "LANDMARKS.csv")
     assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
-    primary = pd.read_csv(tmp_path / "nodes" / "primary.csv")
-    bad = write(defect(primary), tmp_path / "bad_primary.csv")
-    with pytest.raises(InputError, match=f"bad_primary.csv: .*column '{column}'"):
-        read_primary(bad)
+    frame = pd.read_csv(tmp_path / "nodes" / f"{table}.csv")
+    bad = write(defect(frame), tmp_path / f"bad_{table}.csv")
+    with pytest.raises(InputError, match=f"bad_{table}.csv: .*column '{column}'"):
+        reader(bad)
 
 
 def test_registration_table_is_written_and_read(tmp_path, capsys):
@@ -273,19 +282,3 @@ def test_registration_table_is_written_and_read(tmp_path, capsys):
     assert np.abs(table[["X_mm", "Y_mm", "Z_mm"]].to_numpy()).max() < 0.5
     assert (table["qw"].abs() > 0.9999).all()
     assert (table[["cov_tx_tx_mm2", "cov_ry_ry_rad2"]] > 0).all().all()
-
-
-@pytest.mark.parametrize("defect, column", [
-    (lambda f: f.drop(columns=["cov_tx_ty_mm2"]), "cov_tx_ty_mm2"),
-    (lambda f: f.assign(qw=f.qw.astype(object).where(f.index != 1, "one")), "qw"),
-    (lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "posture"),
-    (lambda f: f.assign(step=f.step.astype(object).where(f.index != 0, "1.5")), "step"),
-], ids=["missing_covariance", "text", "duplicate", "fractional_step"])
-def test_malformed_registration_tables(defect, column, tmp_path, capsys):
-    from spinal.errors import InputError
-    path = write(good_frame(), tmp_path / "LANDMARKS.csv")
-    assert run_nodes(capsys, path, tmp_path / "nodes", "--steps", "1")[0] == 0
-    table = pd.read_csv(tmp_path / "nodes" / "registration.csv")
-    bad = write(defect(table), tmp_path / "bad_registration.csv")
-    with pytest.raises(InputError, match=f"bad_registration.csv: .*column '{column}'"):
-        read_registration(bad)
