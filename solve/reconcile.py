@@ -326,6 +326,11 @@ def _raise_penalty(fit: _Fit, qp, linear, damping: float) -> bool:
     return False
 
 
+def _settled(merits: list, merit: float, window: int) -> bool:
+    """The last ``window`` accepted steps lowered the merit by under ``PROGRESS_TOL`` of it."""
+    return len(merits) > window and merits[-window - 1] - merit <= PROGRESS_TOL * (1.0 + merit)
+
+
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
              pins: PinnedBars | None = None):
     """Damped SQP steps on the constrained fit with the structure's bars held (``bars``; the ``pins``
@@ -340,11 +345,17 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     start, merits = len(history), [merit]          # merits: after each accepted step
     while len(history) - start < iterations:
         residual = point.violation() / scale
-        if len(merits) > PROGRESS_STEPS and merits[-PROGRESS_STEPS - 1] - merit <= PROGRESS_TOL * (1.0 + merit):
-            # the equations hold: chi-square settled far below its own spread (sqrt(2 dof) ~ 40); else stuck
-            status = "converged" if residual <= options.tol else "stalled"
-            return (positions, rotations, forces, status,
-                    f"no progress: {PROGRESS_STEPS} accepted steps lowered the merit by under {PROGRESS_TOL:g} of it")
+        if _settled(merits, merit, PROGRESS_STEPS):
+            # chi-square settled far below its own spread (sqrt(2 dof) ~ 40): converged where the equations
+            # hold; where they do not, the steps go on for one more window (on a 1 mm trial the accepted
+            # steps alternated between 1e-7 and 1e-11 of the largest load), then it is stuck
+            if residual <= options.tol:
+                return (positions, rotations, forces, "converged", f"no progress: {PROGRESS_STEPS} accepted "
+                        f"steps lowered the merit by under {PROGRESS_TOL:g} of it")
+            if _settled(merits, merit, 2 * PROGRESS_STEPS):
+                return (positions, rotations, forces, "stalled",
+                        f"no progress: {2 * PROGRESS_STEPS} accepted steps lowered the merit by under "
+                        f"{PROGRESS_TOL:g} of it, and the equations do not hold")
         if linear is None:
             elimination = eliminate(point.jacobian, fit.strands(point.eq), point.missing)
             if elimination is None:

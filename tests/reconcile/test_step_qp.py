@@ -219,11 +219,12 @@ def test_stationarity_does_not_depend_on_the_damping(model, subject):
             assert abs(damped.statistics.chi2 - default.statistics.chi2) < 1e-3 * default.statistics.chi2
 
 
-@pytest.mark.parametrize("tol, status", [(1.0, "converged"), (1e-14, "stalled")])
+@pytest.mark.parametrize("tol, status", [(1.0, "converged"), (1e-8, "converged"), (1e-14, "stalled")])
 def test_no_progress_ends_converged_only_where_the_equations_hold(model, subject, monkeypatch, tol, status):
     """A window of 2 accepted steps and a tolerance of the whole merit make the no-progress rule fire
     at its first check, after 2 steps (decrease_tol 1e-300 keeps the first-order rule from ending
-    first): converged if the equations hold to ``tol`` there, stalled if not."""
+    first): converged if the equations hold to ``tol`` there; if not, the steps go on for one more
+    window and then stall."""
     import solve.reconcile as module
     monkeypatch.setattr(module, "PROGRESS_STEPS", 2)
     monkeypatch.setattr(module, "PROGRESS_TOL", 1.0)
@@ -234,10 +235,14 @@ def test_no_progress_ends_converged_only_where_the_equations_hold(model, subject
     options = ReconcileOptions(tol=tol, decrease_tol=1e-300)
     out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1), options)
     assert out.status == status
-    assert out.message.startswith("no progress: 2 accepted steps")
-    if status == "stalled":
-        assert len(out.history) == 2          # stalled ends the reconciliation there
+    if status == "stalled":                   # after twice the window, and that ends the reconciliation
+        assert out.message.startswith("no progress: 4 accepted steps") and "do not hold" in out.message
+        assert sum(step.accepted for step in out.history) == 4
     else:
+        assert out.message.startswith("no progress: 2 accepted steps")
+    if tol == 1e-8:       # the default: the equations did not hold at the first check, so the steps went on
+        accepted = [step for step in out.history if step.accepted]
+        assert accepted[2].residual > tol     # (a step's residual is its start's: here the first check's)
         assert len(out.history) > 2           # converged goes on to the next round of the bars' rule
 
 
