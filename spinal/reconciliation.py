@@ -217,13 +217,16 @@ def covariance_block(table: pd.DataFrame, index: int, what: str) -> np.ndarray:
     return block
 
 
-def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.ndarray) -> tuple[dict, str]:
+def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.ndarray,
+                   body_names=None) -> tuple[dict, str]:
     """The upright's error as the keywords of :func:`solve.reconcile.reconcile`, and how it was counted,
     from the upright's (step 0) row of the nodes' registration.csv (:func:`registered_upright`); without
     it (node sets of an earlier version) the pose covariances stay as they are, each body counting its
-    own copy of the registration's error (conservative)."""
+    own copy of the registration's error (conservative). InputError naming the row when the
+    registration's share is larger than a body's pose covariance (each body's carries it)."""
     from geometry.rotations import quaternion_to_matrix
     from spinal.nodes_io import REGISTRATION_FILE, read_registration
+    from spinal.tables import row_error
 
     path = Path(nodes_dir) / REGISTRATION_FILE
     table = read_registration(path) if path.is_file() else None
@@ -234,7 +237,18 @@ def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.
     index = int(rows[0])
     registration = (quaternion_to_matrix(table[["qw", "qx", "qy", "qz"]].iloc[index].to_numpy(float)),
                     covariance_block(table, index, "the registration covariance"))
-    return registered_upright(covariance, positions, registration), UPRIGHT_COUNTED
+    errors = registered_upright(covariance, positions, registration)
+    own = errors["upright_covariance"]
+    smallest = np.linalg.eigvalsh(own)[:, 0]
+    larger = np.flatnonzero(smallest < -1e-9 * np.abs(own).max(axis=(1, 2), initial=0.0))
+    if len(larger):
+        b = int(larger[0])
+        body = body_names[b] if body_names is not None else f"body {b}"
+        raise row_error(table, index, "cov_tx_tx_mm2", f"the registration covariance is larger than the step-0 pose "
+                        f"covariance of {body} in primary.csv, which carries it",
+                        expected="the pose covariance less the registration's share positive semi-definite",
+                        found=f"smallest eigenvalue {smallest[b]:.3g}")
+    return errors, UPRIGHT_COUNTED
 
 
 UPRIGHT_COUNTED = "upright fits' own covariances and their registration's common error"
@@ -290,7 +304,7 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
                                 se_samples)
     positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
-    errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance)
+    errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance, list(subject.bodies["body"]))
     readings = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
     slack = model.run(positions, rotations, flexion_fraction=1.0, tables=False)

@@ -265,15 +265,31 @@ def test_node_sets_without_registration_count_the_upright_per_body(exact, tmp_pa
     assert "the upright's error: upright pose covariances per body" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("column, value, words", [("cov_rx_rx_rad2", -1.0, "not positive semi-definite"),
-                                                  ("qw", "x", "qw")], ids=["not_psd", "text"])
-def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, column, value, words):
+def _spoilt(column, value):
+    def spoil(table):
+        table[column] = table[column].astype(object)
+        table.loc[0, column] = value
+        return table
+    return spoil
+
+
+def _inflated(table):
+    """Every covariance term of the upright's row times 100: larger than each body's share of it."""
+    columns = [c for c in table.columns if c.startswith("cov_")]
+    table.loc[0, columns] = table.loc[0, columns] * 100.0
+    return table
+
+
+@pytest.mark.parametrize("defect, column, words", [
+    (_spoilt("cov_rx_rx_rad2", -1.0), "cov_rx_rx_rad2", "not positive semi-definite"),
+    (_spoilt("qw", "x"), "qw", "qw"),
+    (_inflated, "cov_tx_tx_mm2", "larger than the step-0 pose covariance of"),
+], ids=["not_psd", "text", "larger_than_the_poses"])
+def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, defect, column, words):
     import shutil
 
     shutil.copytree(exact / "nodes", tmp_path / "nodes")
-    table = pd.read_csv(tmp_path / "nodes" / "registration.csv")
-    table[column] = table[column].astype(object)
-    table.loc[0, column] = value
+    table = defect(pd.read_csv(tmp_path / "nodes" / "registration.csv"))
     table.to_csv(tmp_path / "nodes" / "registration.csv", index=False)
     code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
     err = capsys.readouterr().err.strip()
