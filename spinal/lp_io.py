@@ -17,7 +17,7 @@ from solve.lp.criteria import CRITERIA
 from spinal import bounds
 from spinal.errors import InputError
 from spinal.output import plain_name
-from spinal.tables import Column, read_table, read_toml, row_error
+from spinal.tables import Column, read_table, read_toml, row_error, unit_quaternions
 
 #: a body's pose in the world: primary node (mm) and unit quaternion body -> world, scalar first
 POSE_VALUE_COLUMNS = ("X_mm", "Y_mm", "Z_mm", "qw", "qx", "qy", "qz")
@@ -42,14 +42,7 @@ SECONDARY_FILES = ("secondary.csv", "secondary_nodes.csv")
 
 def read_poses(path: str | Path) -> pd.DataFrame:
     """A posture file or the geometry stage's primary nodes: ``step, body, X_mm .. qz``."""
-    table = read_table(path, POSE_COLUMNS, key=("step", "body"), allow_extra=True)
-    q = table[["qw", "qx", "qy", "qz"]].to_numpy(float)
-    norm = np.linalg.norm(q, axis=1)
-    bad = np.flatnonzero(np.abs(norm - 1.0) > 1e-6)
-    if bad.size:
-        raise row_error(table, int(bad[0]), "qw", "quaternion not of unit length",
-                        expected="|q| = 1 within 1e-6", found=round(float(norm[bad[0]]), 9))
-    return table
+    return unit_quaternions(read_table(path, POSE_COLUMNS, key=("step", "body"), allow_extra=True))
 
 
 def read_secondary(path: str | Path) -> pd.DataFrame:

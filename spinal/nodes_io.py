@@ -29,7 +29,7 @@ from geometry.nodes import (
 )
 from spinal import bounds
 from spinal.output import write_texts_atomic
-from spinal.tables import Column, read_table
+from spinal.tables import Column, read_table, unit_quaternions
 
 PRIMARY_FILE, SECONDARY_FILE, CONSISTENCY_FILE = "primary.csv", "secondary.csv", "consistency.csv"
 REGISTRATION_FILE = "registration.csv"
@@ -78,7 +78,7 @@ def write_node_tables(folder: str | Path, primary: pd.DataFrame, secondary: pd.D
 
 def read_primary(path: str | Path) -> pd.DataFrame:
     """Read and validate primary.csv (key: step, body)."""
-    return read_table(path, PRIMARY_SCHEMA, key=("step", "body"))
+    return unit_quaternions(read_table(path, PRIMARY_SCHEMA, key=("step", "body")))
 
 
 def read_secondary(path: str | Path) -> pd.DataFrame:
@@ -93,4 +93,4 @@ def read_consistency(path: str | Path) -> pd.DataFrame:
 
 def read_registration(path: str | Path) -> pd.DataFrame:
     """Read and validate registration.csv (key: posture; no rows where nothing was measured)."""
-    return read_table(path, REGISTRATION_SCHEMA, key=("posture",), min_rows=0)
+    return unit_quaternions(read_table(path, REGISTRATION_SCHEMA, key=("posture",), min_rows=0))

@@ -228,6 +228,18 @@ def row_error(frame: pd.DataFrame, index: int, column: str, message: str, *, exp
                       expected=expected, found=found)
 
 
+def unit_quaternions(frame: pd.DataFrame, columns: Sequence[str] = ("qw", "qx", "qy", "qz"),
+                     tolerance: float = 1e-6) -> pd.DataFrame:
+    """``frame`` (read by :func:`read_table`) when its quaternion columns have unit length within
+    ``tolerance``; else an InputError naming the first row that has not."""
+    norm = frame[list(columns)].pow(2).sum(axis=1).pow(0.5).to_numpy(float)
+    bad = [i for i, n in enumerate(norm) if not abs(n - 1.0) <= tolerance]
+    if bad:
+        raise row_error(frame, bad[0], columns[0], "quaternion not of unit length",
+                        expected=f"|q| = 1 within {tolerance:g}", found=round(float(norm[bad[0]]), 9))
+    return frame
+
+
 def read_toml(path: str | Path, what: str = "") -> dict:
     """Parse a TOML file; a missing file or a syntax error is one InputError line naming the file."""
     path = existing_file(check_path(path), "a TOML file", what)

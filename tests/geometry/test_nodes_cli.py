@@ -256,9 +256,11 @@ def test_failed_write_leaves_the_earlier_tables(tmp_path, capsys, monkeypatch):
     ("registration", lambda f: f.assign(qw=f.qw.astype(object).where(f.index != 1, "one")), "qw"),
     ("registration", lambda f: pd.concat([f, f.iloc[[0]]], ignore_index=True), "posture"),
     ("registration", lambda f: f.assign(step=f.step.astype(object).where(f.index != 0, "1.5")), "step"),
+    ("primary", lambda f: f.assign(qw=f.qw.where(f.index != 3, 2.0)), "qw"),
+    ("registration", lambda f: f.assign(qw=0.0, qx=0.0, qy=0.0, qz=0.0), "qw"),
 ], ids=["primary_missing_covariance", "primary_nan", "primary_duplicate", "primary_negative_step",
         "registration_missing_covariance", "registration_text", "registration_duplicate",
-        "registration_fractional_step"])
+        "registration_fractional_step", "primary_quaternion_not_unit", "registration_zero_quaternion"])
 def test_malformed_node_tables(table, defect, column, tmp_path, capsys):
     """primary.csv and registration.csv as spinal nodes wrote them, each spoilt once: a one-line error
     naming the file and the column."""
