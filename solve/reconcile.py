@@ -65,6 +65,7 @@ MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected
 CORRECT_BELOW = 0.75       # actual / predicted decrease below which a step gets the second-order correction
 LARGEST_PENALTY = 1e12     # mu at most (per N)
 PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
+SETTLED_STEPS = 10         # at the damping limit: converged if the last that many accepted steps were settled too
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -403,6 +404,12 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         else:                                     # (after a rejected undamped step: from the damping before it)
             damping = max(damping, confirming or 0.0, 1e-6) * 10.0
             if damping > 1e14:
+                if residual <= options.tol and _settled(merits, merit, SETTLED_STEPS):
+                    # the linear model fails at every scale where the equations hold and chi-square has
+                    # settled (a 1 mm trial: 2e-4 over its last 10 steps, against a spread of about 40)
+                    return (positions, rotations, forces, "converged", f"no step lowers the merit at any "
+                            f"damping; the last {SETTLED_STEPS} accepted steps lowered it by under "
+                            f"{PROGRESS_TOL:g} of it")
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
     return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"

@@ -265,3 +265,35 @@ def test_penalty_is_raised_above_the_multipliers_at_small_sigma(model, subject):
     bars = fit.problem.equations(*final).structural.bar_active
     _iterate(fit, *final, chain.deformed.strand_force_N, chain.largest_load_N, [], bars, 50)
     assert fit.penalty > 1.05 * ReconcileOptions().residual_penalty
+
+
+@pytest.mark.parametrize("tolerance, status", [(1.0, "converged"), (1e-300, "stalled")])
+def test_at_the_damping_limit_a_settled_fit_is_converged(model, subject, monkeypatch, tolerance, status):
+    """Every trial step after the third made worse by 1 (so none is accepted and the damping climbs past
+    its limit; decrease_tol 1e-300 keeps the first-order rule from ending first): converged where the
+    equations hold and the last accepted steps had settled (a window of 2, ``tolerance`` of the merit),
+    stalled where they had not."""
+    from dataclasses import replace
+
+    import solve.reconcile as module
+    fit, final, chain = _noisy_fit(model, subject, 0.1)
+    fit.options = replace(fit.options, decrease_tol=1e-300)
+    monkeypatch.setattr(module, "SETTLED_STEPS", 2)
+    monkeypatch.setattr(module, "PROGRESS_TOL", tolerance)
+    calls = [0]
+
+    def worse(function, counts):
+        def spoilt(*args):
+            calls[0] += counts
+            trial, merit, missing = function(*args)
+            return trial, merit + (1.0 if calls[0] > 3 else 0.0), missing
+        return spoilt
+
+    monkeypatch.setattr(module, "_trial", worse(module._trial, 1))
+    monkeypatch.setattr(module, "_corrected", worse(module._corrected, 0))
+    bars = fit.problem.equations(*final).structural.bar_active
+    history = []
+    *_, got, message = _iterate(fit, *final, chain.deformed.strand_force_N, chain.largest_load_N, history, bars, 500)
+    assert sum(step.accepted for step in history) == 3 and history[-1].residual <= fit.options.tol
+    assert got == status
+    assert ("no step lowers the merit at any damping" if status == "converged" else "damping above 1e14") in message
