@@ -46,10 +46,12 @@ def point_maps(arms: np.ndarray) -> np.ndarray:
 
 
 def _add(jac: np.ndarray, rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, keep: np.ndarray) -> None:
-    """Add (n, 6, 6) ``blocks`` to ``jac`` (B, 6, B, 6) at body pairs (rows, cols) where ``keep``."""
-    r, c, b = rows[keep], cols[keep], blocks[keep]
-    i6 = np.arange(6)
-    np.add.at(jac, (r[:, None, None], i6[None, :, None], c[:, None, None], i6[None, None, :]), b)
+    """Add (n, 6, 6) ``blocks`` to ``jac`` (B, 6, B, 6) at body pairs (rows, cols) where ``keep``
+    (repeated pairs summed: one bincount, several times faster than ``np.add.at`` on four indices)."""
+    n_b = jac.shape[0]
+    pair = (rows[keep] * n_b + cols[keep])[:, None] * 36 + np.arange(36)
+    flat = np.bincount(pair.ravel(), weights=blocks[keep].reshape(-1), minlength=n_b * n_b * 36)
+    jac += flat.reshape(n_b, n_b, 6, 6).transpose(0, 2, 1, 3)
 
 
 def _wrench_of_force(arms: np.ndarray) -> np.ndarray:
@@ -77,30 +79,35 @@ def strand_jacobian(layout: Layout, geometry, forces: np.ndarray) -> np.ndarray:
     points, pulls = strand_geometry(layout, geometry)                       # (S, P, 3)
     body = getattr(layout, "path_body", layout.strand_body)
     valid = (body >= 0) & np.isfinite(points).all(axis=-1)
-    b = np.maximum(body, 0)
-    arms = np.nan_to_num(points - geometry.body_position[b])
-    maps = point_maps(arms)                                                 # (S, P, 3, 6)
-    segment = np.nan_to_num(points[:, 1:] - points[:, :-1])
-    present = valid[:, 1:] & valid[:, :-1]
-    length = np.where(present, np.linalg.norm(segment, axis=-1), 1.0)
-    unit = segment / length[..., None]
-    q = (np.eye(3) - unit[..., :, None] * unit[..., None, :]) / length[..., None, None]
-    q = np.where(present[..., None, None], q, 0.0)
-    n_s, n_p = valid.shape
-    pad = np.zeros((n_s, n_p + 1, 3, 3))
-    pad[:, 1:-1] = q                                  # pad[:, k] = Q_{k-1}, pad[:, k+1] = Q_k
-    tw = forces[:, None, None, None] * _wrench_of_force(arms)              # (S, P, 6, 3)
+    arms = np.nan_to_num(points - geometry.body_position[np.maximum(body, 0)])
     n_b = geometry.body_position.shape[0]
     jac = np.zeros((n_b, 6, n_b, 6))
-    own = -tw @ (pad[:, 1:] + pad[:, :-1]) @ maps + _turn_block(forces[:, None, None] * pulls, arms)
-    link = valid.sum(axis=1) == 1                     # fixed direction in its body: du = dtheta x u
-    own[link, :, :, 3:] -= (tw @ skew(pulls))[link]
-    _add(jac, body, body, own, valid)
-    nxt = tw[:, :-1] @ pad[:, 1:-1] @ maps[:, 1:]     # wrt the next point's body
-    _add(jac, body[:, :-1], body[:, 1:], nxt, present)
-    prv = tw[:, 1:] @ pad[:, 1:-1] @ maps[:, :-1]     # wrt the previous point's body
-    _add(jac, body[:, 1:], body[:, :-1], prv, present)
+    _add_segments(jac, body, points, arms, valid[:, 1:] & valid[:, :-1], forces)
+    s, k = np.nonzero(valid)                          # every path point: its pull turns with its body
+    own = _turn_block(forces[s, None] * pulls[s, k], arms[s, k])
+    link = (valid.sum(axis=1) == 1)[s]                # fixed direction in its body: du = dtheta x u
+    tw = forces[s[link], None, None] * _wrench_of_force(arms[s[link], k[link]])
+    own[link, :, 3:] -= tw @ skew(pulls[s[link], k[link]])
+    _add(jac, body[s, k], body[s, k], own, np.ones(len(s), bool))
     return jac
+
+
+def _add_segments(jac, body, points, arms, present, forces) -> None:
+    """The segments' part of :func:`strand_jacobian`: a segment k -> k+1 of tension T pulls its ends
+    with ``+-T u``, ``du = Q (dp_{k+1} - dp_k)``, ``Q = (I - u u') / L``; so it adds ``-+T W_a Q M_b``
+    to the blocks of its end points' bodies a, b (W: wrench of a force at a point, M: the point's motion;
+    minus where a = b)."""
+    s, k = np.nonzero(present)
+    segment = points[s, k + 1] - points[s, k]
+    length = np.linalg.norm(segment, axis=-1)
+    unit = segment / length[:, None]
+    q = (np.eye(3) - unit[:, :, None] * unit[:, None, :]) * (forces[s] / length)[:, None, None]
+    keep, ends = np.ones(len(s), bool), (k, k + 1)
+    for i, a in enumerate(ends):
+        wq = _wrench_of_force(arms[s, a]) @ q
+        for j, b in enumerate(ends):
+            sign = -1.0 if i == j else 1.0
+            _add(jac, body[s, a], body[s, b], sign * (wq @ point_maps(arms[s, b])), keep)
 
 
 def load_jacobian(geometry, loads) -> np.ndarray:
