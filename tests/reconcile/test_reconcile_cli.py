@@ -74,6 +74,8 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     registration's common error (registration.csv, step 0) make those of nodes/primary.csv, and the
     final readings' registration error."""
     import spinal.reconciliation as stage
+    from geometry.nodes import registration_pose_jacobian
+    from geometry.rotations import quaternion_to_matrix
     from spinal.reconciliation import UPRIGHT_COUNTED, covariance_block
 
     passed, real = [], stage.reconcile_posture
@@ -95,6 +97,10 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     assert own.shape == shared.jacobian.shape == (len(bodies), 6, 6)
     row = int(np.flatnonzero(registration["step"] == 0)[0])
     assert np.allclose(shared.covariance, covariance_block(registration, row, "registration"), rtol=1e-12, atol=0)
+    turn = quaternion_to_matrix(registration.loc[row, ["qw", "qx", "qy", "qz"]].to_numpy(float))  # the upright's G
+    fitted = np.abs(shared.jacobian).max(axis=(1, 2)) > 0
+    positions = upright.loc[bodies[fitted], ["X_mm", "Y_mm", "Z_mm"]].to_numpy(float)
+    assert np.allclose(shared.jacobian[fitted], registration_pose_jacobian(turn, positions), rtol=1e-9, atol=1e-12)
     total = own + shared.jacobian @ shared.covariance @ np.swapaxes(shared.jacobian, 1, 2)
     for i, body in enumerate(bodies):
         expected = upright.loc[body, "cov_tx_tx_mm2"] if body in upright.index else 0.0
@@ -141,15 +147,17 @@ def test_config_section_is_validated(tmp_path):
             load_config(tmp_path / "bad3.toml")
 
 
-def moved_rigidly(frame: pd.DataFrame, posture: str) -> pd.DataFrame:
-    """The readings of one posture moved as one rigid body (4-5 mm and about 1.3 degrees), covariances turned."""
+def moved_rigidly(frame: pd.DataFrame, posture: str, degrees=(1.0, 0.5, -0.7), shift_mm=(3.0, -2.0, 4.0)
+                  ) -> pd.DataFrame:
+    """The readings of one posture moved as one rigid body (by default 4-5 mm and about 1.3 degrees),
+    covariances turned."""
     from geometry.rotations import rotvec_to_matrix
     from spinal.landmarks_io import COV_COLUMNS, COV_INDEX, covariance_matrices
 
     frame = frame.copy()
     frame[list(COV_COLUMNS)] = frame[list(COV_COLUMNS)].astype(float)
     final = frame["posture"] == posture
-    turn, shift = rotvec_to_matrix(np.radians([1.0, 0.5, -0.7])), np.array([3.0, -2.0, 4.0])
+    turn, shift = rotvec_to_matrix(np.radians(degrees)), np.asarray(shift_mm, float)
     columns = ["X_mm", "Y_mm", "Z_mm"]
     frame.loc[final, columns] = frame.loc[final, columns].to_numpy() @ turn.T + shift
     cov = turn @ covariance_matrices(frame[final]) @ turn.T
@@ -201,6 +209,12 @@ def test_noisy_readings_reconcile_alike_wherever_the_patient_stood(exact, tmp_pa
     moved = nodes_and_reconcile(moved_rigidly(frame, "small.1"), tmp_path / "moved")
     assert still["status"] == moved["status"] == "converged" and still["dof"] == moved["dof"]
     assert np.isclose(still["chi2"], moved["chi2"], rtol=1e-6)
+    # both films' frames far from the subject's (about 17 degrees and 50 mm for the upright): a registration
+    # rotation written, read or used transposed, or the final's used for the upright, changes chi-square
+    both = moved_rigidly(moved_rigidly(frame, "small.0", (12.0, -8.0, 10.0), (40.0, -30.0, 25.0)), "small.1",
+                         (-6.0, 9.0, 4.0), (-20.0, 35.0, 10.0))
+    turned = nodes_and_reconcile(both, tmp_path / "turned")
+    assert turned["status"] == "converged" and np.isclose(still["chi2"], turned["chi2"], rtol=1e-6)
     a = pd.read_csv(tmp_path / "still" / "reconciled" / "adjustments.csv")
     b = pd.read_csv(tmp_path / "moved" / "reconciled" / "adjustments.csv")
     assert np.allclose(a[["adjust_X_sd", "adjust_Y_sd", "adjust_Z_sd"]], b[["adjust_X_sd", "adjust_Y_sd",

@@ -164,8 +164,8 @@ def test_step_at_the_damping_limit_is_solved_not_refused(noisy_start):
 
 
 def test_a_qp_highs_fails_twice_is_solved_in_scaled_forces(noisy_start, monkeypatch):
-    """Where HiGHS fails on the QP and on its retry, the Jacobi-scaled QP (unit curvature per strand) is
-    solved and mapped back: the same step as the unscaled QP where that one solves."""
+    """Where HiGHS fails on the QP and on its retry, the QP in scaled forces (the stiff strands' curvature
+    brought down to 1e4) is solved and mapped back: the same step as the unscaled QP where that one solves."""
     import solve.reconcile_qp as qp_module
 
     fit, (positions, rotations), forces = noisy_start
@@ -186,6 +186,25 @@ def test_a_qp_highs_fails_twice_is_solved_in_scaled_forces(noisy_start, monkeypa
     np.testing.assert_allclose(step.df, plain.df, rtol=0, atol=1e-4 * scale)
     np.testing.assert_allclose(step.dx, plain.dx, rtol=0, atol=1e-4 * np.abs(plain.dx).max())
     assert (forces + step.df).min() >= -1e-9 * scale
+
+
+def test_the_scaled_qp_moves_stiff_strands_as_the_plain_one():
+    """Two stiff strands (curvature 1e8 and 1e6, scaled by 0.01 and 0.1) that move, one onto its lower
+    bound, and a coupling row that binds: the scaled QP mapped back gives the plain QP's solution, which
+    is the KKT point worked by hand (x1 = (1e5 - y) / 1e8, x2 = (1 - y) / 2, x1 + x2 = 0.4, x3 = -1e-3)."""
+    from solve.lp.highs import LinearProgram
+    from solve.reconcile_qp import _solve, _solve_scaled
+
+    program = LinearProgram(sp.csc_matrix([[1.0, 1.0, 0.0]]), np.array([-np.inf]), np.array([0.4]),
+                            np.array([0.0, 0.0, -1e-3]), np.full(3, np.inf), np.array([-1e5, -1.0, 3e3]),
+                            sp.diags([1e8, 2.0, 1e6], format="csc"))
+    plain = _solve(HighsSolver(warm_start=False), program, 0.0)
+    scaled = _solve_scaled(HighsSolver(warm_start=False), program)
+    y = 0.101 / (0.5 + 1e-8)
+    expected = np.array([(1e5 - y) / 1e8, (1.0 - y) / 2.0, -1e-3])
+    assert plain.optimal and scaled.optimal
+    np.testing.assert_allclose(plain.x, expected, rtol=1e-5, atol=1e-12)     # HiGHS's own tolerances
+    np.testing.assert_allclose(scaled.x, expected, rtol=1e-5, atol=1e-12)
 
 
 def test_a_model_highs_refuses_is_a_status():
