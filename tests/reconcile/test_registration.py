@@ -123,9 +123,11 @@ def test_common_shift_of_the_final_readings_is_explained_by_its_registration(mod
     assert np.allclose(shared.covariance, [full[3 * i:3 * i + 3, 3 * i:3 * i + 3] for i in range(len(m) // 3)])
 
 
-def test_draws_share_one_registration_error(model, small, monkeypatch):
-    """The SE draws: the landmarks' own draws, then the upright poses' own, then one common draw per
-    reconciliation of each registration (upright, final), in that order of the generator."""
+@pytest.mark.parametrize("own_upright", [True, False], ids=["own_and_common", "common_only"])
+def test_draws_share_one_registration_error(model, small, monkeypatch, own_upright):
+    """The SE draws: the landmarks' own draws, then the upright poses' own (if given), then one common
+    draw per reconciliation of each registration (upright, final), in that order of the generator; the
+    upright moves by its registration's draw also where its own covariance is not given."""
     upright, final, exact = small
     n_b = len(model.body_names)
     cov = isotropic(len(exact), 0.01)
@@ -152,11 +154,12 @@ def test_draws_share_one_registration_error(model, small, monkeypatch):
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
     monkeypatch.setattr(reconcile_module, "reconcile", inner)
     out = real_reconcile(model, upright, final, exact, cov, ReconcileOptions(se_samples=2, se_seed=9),
-                         upright_covariance=pose_cov, upright_registration=upright_reg, final_registration=final_reg)
+                         upright_covariance=pose_cov if own_upright else None, upright_registration=upright_reg,
+                         final_registration=final_reg)
     assert out.converged
     rng = np.random.default_rng(9)
     own = measurement_draws(cov, 2, rng)
-    xi = measurement_draws(pose_cov, 2, rng)
+    xi = measurement_draws(pose_cov, 2, rng) if own_upright else np.zeros((2, n_b, 6))
     delta_u = measurement_draws(upright_reg.covariance[None], 2, rng)[:, 0]
     delta_f = measurement_draws(final_reg.covariance[None], 2, rng)[:, 0]
     expected = own + np.einsum("nkm,bm->bnk", final_reg.jacobian, delta_f)
