@@ -466,7 +466,7 @@ def reconcile(model: CompleteModel, upright: tuple, start: tuple, measured: np.n
         or None (the upright exact). Its share of the final landmarks' residuals enters the metric
         (:mod:`solve.reconcile_metric`; the transfer evaluated once, at ``start``: a first-order
         metric, fixed during the iteration) and, with ``se_samples``, the draws move the upright.
-        From node sets, the fits' own (``NodeSets.registration_parts``), with the registration apart:
+        From node sets, the fits' own (``geometry.nodes.split_registration_share``), the registration apart:
     upright_registration : the upright's registration error, common to its poses: jacobian (B, 6, m)
         per pose, covariance (m, m); or None. Transported to the final landmarks like Sigma_U.
     final_registration : the final readings' registration error: jacobian (L, 3, m) per landmark,

@@ -211,10 +211,16 @@ def covariance_block(table: pd.DataFrame, index: int, what: str) -> np.ndarray:
     block[rows, cols] = block[cols, rows] = table[list(COVARIANCE_COLUMNS)].iloc[index].to_numpy(float)
     values, vectors = np.linalg.eigh(block)
     if values[0] < -1e-9 * max(np.abs(block).max(), 1e-300):
-        column = COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vectors[:, 0])))]]  # the term most involved
-        raise row_error(table, index, column, f"{what} is not positive semi-definite", expected="eigenvalues >= 0",
-                        found=f"smallest {values[0]:.3g}")
+        raise row_error(table, index, _most_involved(vectors[:, 0]), f"{what} is not positive semi-definite",
+                        expected="eigenvalues >= 0", found=f"smallest {values[0]:.3g}")
     return block
+
+
+def _most_involved(vector: np.ndarray) -> str:
+    """The diagonal covariance column (cov_tx_tx_mm2 .. cov_rz_rz_rad2) of the largest entry of a (6,) vector."""
+    from geometry.nodes import COVARIANCE_COLUMNS
+
+    return COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vector)))]]
 
 
 def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.ndarray,
@@ -229,26 +235,40 @@ def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.
     from spinal.tables import row_error
 
     path = Path(nodes_dir) / REGISTRATION_FILE
-    table = read_registration(path) if path.is_file() else None
+    table = read_registration(path) if path.exists() else None      # not a file: the reader says so
     rows = [] if table is None else np.flatnonzero((table["step"] == 0).to_numpy())
     if not len(rows):
         return ({"upright_covariance": covariance},
                 f"upright pose covariances per body ({REGISTRATION_FILE} without step 0, or absent)")
     index = int(rows[0])
+    if len(rows) > 1:
+        raise row_error(table, int(rows[1]), "step", "a second registration of the upright (step 0)",
+                        expected="one row with step 0", found=f"{len(rows)} rows")
     registration = (quaternion_to_matrix(table[["qw", "qx", "qy", "qz"]].iloc[index].to_numpy(float)),
                     covariance_block(table, index, "the registration covariance"))
     errors = registered_upright(covariance, positions, registration)
-    own = errors["upright_covariance"]
-    smallest = np.linalg.eigvalsh(own)[:, 0]
-    larger = np.flatnonzero(smallest < -1e-9 * np.abs(own).max(axis=(1, 2), initial=0.0))
+    _check_share(table, index, errors, body_names)
+    return errors, UPRIGHT_COUNTED
+
+
+def _check_share(table: pd.DataFrame, index: int, errors: dict, body_names) -> None:
+    """InputError naming the registration's row where a body's pose covariance less the registration's
+    share (``errors``: :func:`registered_upright`'s) is not positive semi-definite, and the registration
+    term most involved: of ``u = J' v`` (v: the offending direction), the largest ``u_i (Sigma_G u)_i``."""
+    from spinal.tables import row_error
+
+    own, shared = errors["upright_covariance"], errors["upright_registration"]
+    values, vectors = np.linalg.eigh(own)
+    larger = np.flatnonzero(values[:, 0] < -1e-9 * np.abs(own).max(axis=(1, 2), initial=0.0))
     if len(larger):
         b = int(larger[0])
         body = body_names[b] if body_names is not None else f"body {b}"
-        raise row_error(table, index, "cov_tx_tx_mm2", f"the registration covariance is larger than the step-0 pose "
+        u = shared.jacobian[b].T @ vectors[b, :, 0]
+        column = _most_involved(u * (shared.covariance @ u))
+        raise row_error(table, index, column, f"the registration covariance is larger than the step-0 pose "
                         f"covariance of {body} in primary.csv, which carries it",
                         expected="the pose covariance less the registration's share positive semi-definite",
-                        found=f"smallest eigenvalue {smallest[b]:.3g}")
-    return errors, UPRIGHT_COUNTED
+                        found=f"smallest eigenvalue {values[b, 0]:.3g}")
 
 
 UPRIGHT_COUNTED = "upright fits' own covariances and their registration's common error"

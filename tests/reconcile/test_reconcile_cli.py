@@ -288,17 +288,23 @@ def _spoilt(column, value):
 
 
 def _inflated(table):
-    """Every covariance term of the upright's row times 100: larger than each body's share of it."""
-    columns = [c for c in table.columns if c.startswith("cov_")]
-    table.loc[0, columns] = table.loc[0, columns] * 100.0
+    """The upright's rotation variance about X a million times larger: larger than each body's share of it."""
+    table.loc[0, "cov_rx_rx_rad2"] *= 1e6
     return table
+
+
+def _second_upright(table):
+    """A second row registering step 0 (under another posture's name)."""
+    extra = table.iloc[[0]].assign(posture="small.0b")
+    return pd.concat([table, extra], ignore_index=True)
 
 
 @pytest.mark.parametrize("defect, column, words", [
     (_spoilt("cov_rx_rx_rad2", -1.0), "cov_rx_rx_rad2", "not positive semi-definite"),
     (_spoilt("qw", "x"), "qw", "qw"),
-    (_inflated, "cov_tx_tx_mm2", "larger than the step-0 pose covariance of"),
-], ids=["not_psd", "text", "larger_than_the_poses"])
+    (_inflated, "cov_rx_rx_rad2", "larger than the step-0 pose covariance of"),
+    (_second_upright, "step", "a second registration of the upright"),
+], ids=["not_psd", "text", "larger_than_the_poses", "two_uprights"])
 def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, defect, column, words):
     import shutil
 
@@ -309,6 +315,18 @@ def test_a_bad_registration_table_is_one_line_error(exact, tmp_path, capsys, def
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and "registration.csv" in err and words in err
     assert "row" in err and column in err and not (tmp_path / "out").exists()
+
+
+def test_a_registration_table_that_is_a_folder_is_one_line_error(exact, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    (tmp_path / "nodes" / "registration.csv").unlink()
+    (tmp_path / "nodes" / "registration.csv").mkdir()
+    code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "registration.csv" in err
+    assert not (tmp_path / "out").exists()
 
 
 def test_summary_lines_show_a_rounded_zero_without_a_sign_and_a_missing_number_as_na():
