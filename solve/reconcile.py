@@ -65,7 +65,8 @@ MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected
 CORRECT_BELOW = 0.75       # actual / predicted decrease below which a step gets the second-order correction
 LARGEST_PENALTY = 1e12     # mu at most (per N)
 PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
-SETTLED_STEPS = 10         # at the damping limit: converged if the last that many accepted steps were settled too
+SETTLED_STEPS = 10         # at the damping limit: converged if the equations hold and the last that many accepted
+SETTLED_CHI2 = 1e-4        # steps changed chi-square by under this of it (0.08 at 800: 2e-3 of its spread ~40)
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -327,9 +328,30 @@ def _raise_penalty(fit: _Fit, qp, linear, damping: float) -> bool:
     return False
 
 
-def _settled(merits: list, merit: float, window: int) -> bool:
-    """The last ``window`` accepted steps lowered the merit by under ``PROGRESS_TOL`` of it."""
-    return len(merits) > window and merits[-window - 1] - merit <= PROGRESS_TOL * (1.0 + merit)
+def _settled(parts: list, penalty: float, window: int) -> bool:
+    """The last ``window`` accepted steps lowered the merit by under ``PROGRESS_TOL`` of it, both ends
+    counted under the current ``penalty`` (it only rises; ``parts``: the objective chi2 + effort and the
+    violation |missing|_1 of each accepted point)."""
+    if len(parts) <= window:
+        return False
+    (before, violated), (objective, violation) = parts[-window - 1], parts[-1]
+    merit = objective + penalty * violation
+    return before + penalty * violated - merit <= PROGRESS_TOL * (1.0 + merit)
+
+
+def _objective_settled(parts: list, window: int) -> bool:
+    """The last ``window`` accepted steps changed the objective (chi2 + effort) by under ``SETTLED_CHI2``
+    of it, either way (not a feasibility restoration that traded chi-square for the penalty)."""
+    if len(parts) <= window:
+        return False
+    before, objective = parts[-window - 1][0], parts[-1][0]
+    return abs(before - objective) <= SETTLED_CHI2 * (1.0 + abs(objective))
+
+
+def _parts(fit: _Fit, point: _Point, merit: float) -> tuple[float, float]:
+    """(objective, violation) of a point whose merit under the current penalty is ``merit``."""
+    violation = point.violation_l1()
+    return merit - fit.penalty * violation, violation
 
 
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
@@ -343,17 +365,17 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     point = _linearise(fit, positions, rotations, forces, bars, pins)
     merit = point.merit(fit, positions, rotations, forces)
     linear = None                                 # r, G, G' W G and the elimination at the iterate (reset on accept)
-    start, merits = len(history), [merit]          # merits: after each accepted step
+    start, parts = len(history), [_parts(fit, point, merit)]    # of the start and each accepted point
     while len(history) - start < iterations:
         residual = point.violation() / scale
-        if _settled(merits, merit, PROGRESS_STEPS):
+        if _settled(parts, fit.penalty, PROGRESS_STEPS):
             # chi-square settled far below its own spread (sqrt(2 dof) ~ 40): converged where the equations
             # hold; where they do not, the steps go on for one more window (on a 1 mm trial the accepted
             # steps alternated between 1e-7 and 1e-11 of the largest load), then it is stuck
             if residual <= options.tol:
                 return (positions, rotations, forces, "converged", f"no progress: {PROGRESS_STEPS} accepted "
                         f"steps lowered the merit by under {PROGRESS_TOL:g} of it")
-            if _settled(merits, merit, 2 * PROGRESS_STEPS):
+            if _settled(parts, fit.penalty, 2 * PROGRESS_STEPS):
                 return (positions, rotations, forces, "stalled",
                         f"no progress: {2 * PROGRESS_STEPS} accepted steps lowered the merit by under "
                         f"{PROGRESS_TOL:g} of it, and the equations do not hold")
@@ -397,19 +419,21 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
             damping = damping / 3.0 if ratio > 0.75 else damping
             point = _linearise(fit, positions, rotations, forces, bars, pins)
             merit, linear = trial_merit, None
-            merits.append(merit)
+            parts.append(_parts(fit, point, merit))
         elif residual <= options.tol and abs(trial_merit - merit) <= MERIT_NOISE * (1.0 + merit):
             return (positions, rotations, forces, "converged",        # a function-value stopping rule
                     f"stopped on round-off: the proposed step changes the merit by under {MERIT_NOISE:g} of it")
         else:                                     # (after a rejected undamped step: from the damping before it)
             damping = max(damping, confirming or 0.0, 1e-6) * 10.0
             if damping > 1e14:
-                if residual <= options.tol and _settled(merits, merit, SETTLED_STEPS):
+                if residual <= options.tol and _objective_settled(parts, SETTLED_STEPS):
                     # the linear model fails at every scale where the equations hold and chi-square has
-                    # settled (a 1 mm trial: 2e-4 over its last 10 steps, against a spread of about 40)
+                    # settled (a 1 mm trial: 2e-4 to 5e-3 over its last 10 steps, against a spread of ~40;
+                    # the merit itself can still fall there: mu had risen to 1e10 with the damped steps'
+                    # multipliers, and the equations' round-off dominated it)
                     return (positions, rotations, forces, "converged", f"no step lowers the merit at any "
-                            f"damping; the last {SETTLED_STEPS} accepted steps lowered it by under "
-                            f"{PROGRESS_TOL:g} of it")
+                            f"damping; the last {SETTLED_STEPS} accepted steps changed chi-square by under "
+                            f"{SETTLED_CHI2:g} of it")
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
     return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"

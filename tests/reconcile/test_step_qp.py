@@ -290,15 +290,15 @@ def test_penalty_is_raised_above_the_multipliers_at_small_sigma(model, subject):
 def test_at_the_damping_limit_a_settled_fit_is_converged(model, subject, monkeypatch, tolerance, status):
     """Every trial step after the third made worse by 1 (so none is accepted and the damping climbs past
     its limit; decrease_tol 1e-300 keeps the first-order rule from ending first): converged where the
-    equations hold and the last accepted steps had settled (a window of 2, ``tolerance`` of the merit),
-    stalled where they had not."""
+    equations hold and the last accepted steps had settled chi-square (a window of 2, ``tolerance`` of
+    it), stalled where they had not."""
     from dataclasses import replace
 
     import solve.reconcile as module
     fit, final, chain = _noisy_fit(model, subject, 0.1)
     fit.options = replace(fit.options, decrease_tol=1e-300)
     monkeypatch.setattr(module, "SETTLED_STEPS", 2)
-    monkeypatch.setattr(module, "PROGRESS_TOL", tolerance)
+    monkeypatch.setattr(module, "SETTLED_CHI2", tolerance)
     calls = [0]
 
     def worse(function, counts):
