@@ -49,7 +49,10 @@ def _add(jac: np.ndarray, rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray
     """Add (n, 6, 6) ``blocks`` to ``jac`` (B, 6, B, 6) at body pairs (rows, cols) where ``keep``
     (repeated pairs summed: one bincount, several times faster than ``np.add.at`` on four indices)."""
     n_b = jac.shape[0]
-    pair = (rows[keep] * n_b + cols[keep])[:, None] * 36 + np.arange(36)
+    rows, cols = rows[keep], cols[keep]
+    if len(rows) and min(rows.min(), cols.min()) < 0:
+        raise ValueError(f"body indices: expected >= 0 where kept, found {min(rows.min(), cols.min())}")
+    pair = (rows * n_b + cols)[:, None] * 36 + np.arange(36)
     flat = np.bincount(pair.ravel(), weights=blocks[keep].reshape(-1), minlength=n_b * n_b * 36)
     jac += flat.reshape(n_b, n_b, 6, 6).transpose(0, 2, 1, 3)
 

@@ -262,7 +262,7 @@ def _check_share(table: pd.DataFrame, index: int, errors: dict, body_names) -> N
     larger = np.flatnonzero(values[:, 0] < -1e-9 * np.abs(own).max(axis=(1, 2), initial=0.0))
     if len(larger):
         b = int(larger[0])
-        body = body_names[b] if body_names is not None else f"body {b}"
+        body = body_names[b] if body_names is not None and b < len(body_names) else f"body {b}"
         u = shared.jacobian[b].T @ vectors[b, :, 0]
         column = _most_involved(u * (shared.covariance @ u))
         raise row_error(table, index, column, f"the registration covariance is larger than the step-0 pose "

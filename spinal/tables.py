@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
 from spinal.errors import InputError
@@ -232,7 +233,7 @@ def unit_quaternions(frame: pd.DataFrame, columns: Sequence[str] = ("qw", "qx", 
                      tolerance: float = 1e-6) -> pd.DataFrame:
     """``frame`` (read by :func:`read_table`) when its quaternion columns have unit length within
     ``tolerance``; else an InputError naming the first row that has not."""
-    norm = frame[list(columns)].pow(2).sum(axis=1).pow(0.5).to_numpy(float)
+    norm = np.linalg.norm(frame[list(columns)].to_numpy(float), axis=1)          # NaN stays NaN: flagged
     bad = [i for i, n in enumerate(norm) if not abs(n - 1.0) <= tolerance]
     if bad:
         raise row_error(frame, bad[0], columns[0], "quaternion not of unit length",

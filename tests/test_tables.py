@@ -51,3 +51,17 @@ def test_byte_order_mark_is_not_part_of_the_first_column(tmp_path):
     path = tmp_path / "t.csv"
     path.write_bytes("id,value\na,1\n".encode("utf-8-sig"))
     assert list(read_table(path, SCHEMA).columns) == ["id", "value"]
+
+
+@pytest.mark.parametrize("quaternion, found", [((float("nan"), 1.0, 0.0, 0.0), "nan"), ((2.0, 0.0, 0.0, 0.0), "2.0")],
+                         ids=["nan", "long"])
+def test_unit_quaternions_flag_the_first_bad_row(quaternion, found):
+    """A NaN component is not skipped (pandas' sum would give a unit norm for (NaN, 1, 0, 0))."""
+    import pandas as pd
+
+    from spinal.tables import unit_quaternions
+
+    frame = pd.DataFrame([(1.0, 0.0, 0.0, 0.0), quaternion], columns=["qw", "qx", "qy", "qz"])
+    with pytest.raises(InputError, match=f"row 2.*column 'qw'.*quaternion not of unit length.*found '?{found}"):
+        unit_quaternions(frame)
+    assert unit_quaternions(frame.iloc[:1]) is not None

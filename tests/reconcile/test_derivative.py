@@ -46,3 +46,17 @@ def test_jacobian_blocks_carry_strand_coupling(model, subject):
 def test_two_colours_for_a_column():
     colours = body_colours(np.array([1, 2, 3]), np.array([0, 1, 2]), 4)
     assert colours.tolist() == [0, 1, 0, 1]
+
+
+def test_blocks_are_summed_per_body_pair_and_a_negative_body_is_refused():
+    from solve.wrench_derivative import _add
+
+    jac = np.zeros((3, 6, 3, 6))
+    blocks = np.arange(3 * 36, dtype=float).reshape(3, 6, 6)
+    _add(jac, np.array([0, 2, 0]), np.array([1, 1, 1]), blocks, np.array([True, True, True]))
+    np.testing.assert_array_equal(jac[0, :, 1, :], blocks[0] + blocks[2])
+    np.testing.assert_array_equal(jac[2, :, 1, :], blocks[1])
+    assert np.abs(jac).sum() == np.abs(blocks).sum()
+    with pytest.raises(ValueError, match="body indices"):
+        _add(jac, np.array([0, -1]), np.array([1, 1]), blocks[:2], np.array([True, True]))
+    _add(jac, np.array([0, -1]), np.array([1, 1]), blocks[:2], np.array([True, False]))   # not kept: ignored
