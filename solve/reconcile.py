@@ -31,7 +31,7 @@ criterion picks F among the balancing ones; the geometry cannot); an optional ef
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -57,6 +57,7 @@ from solve.reconcile_qp import (
     step_program,
     step_solver,
 )
+from solve.reconcile_result import Reconciliation, Step
 from solve.reconcile_sampling import measurement_draws, sampled_spread
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
@@ -121,61 +122,6 @@ class ReconcileOptions:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
         if not self.effort_weight >= 0:
             raise ValueError(f"effort_weight: expected a value >= 0, found {self.effort_weight!r}")
-
-
-@dataclass(frozen=True)
-class Step:
-    """One trial QP step: chi-square and relative residual before it, damping (per mm^2), largest |dx|
-    (mm), ratio of actual to predicted decrease, accepted."""
-
-    chi2: float
-    residual: float
-    damping: float
-    step_mm: float
-    ratio: float
-    accepted: bool
-
-
-@dataclass(frozen=True)
-class Reconciliation:
-    """Outcome of :func:`reconcile`.
-
-    status : 'converged', 'max_iterations' or 'stalled' (no damped step decreases the merit);
-        ``message`` says why when not converged
-    positions : (S, B, 3) mm; rotations : (S, B, 3, 3): the reconciled path, steps 0..n
-    strand_force_N : (n_strands,) the chain's deformed-LP forces at the reconciled posture
-    residual : largest |missing| relative to the largest load, with those forces
-    result : the complete model run at the reconciled posture (its tables, its slack)
-    landmarks : (N,) indices of the landmarks used (those of the moving bodies, measured)
-    measured, reconciled : (N, 3) mm; covariance : (N, 3, 3) mm^2
-    statistics : chi-square, degrees of freedom, p, normalised adjustments, posterior covariances
-    history : the trial steps
-    pinned_bars : bars found at their kink and held there at zero force (:mod:`solve.reconcile_bars`)
-    """
-
-    status: str
-    message: str
-    positions: np.ndarray
-    rotations: np.ndarray
-    strand_force_N: np.ndarray
-    residual: float
-    result: ChainResult | None
-    landmarks: np.ndarray
-    measured: np.ndarray
-    reconciled: np.ndarray
-    covariance: np.ndarray
-    statistics: Statistics | None
-    history: tuple[Step, ...] = field(default=())
-    pinned_bars: int = 0
-
-    @property
-    def converged(self) -> bool:
-        return self.status == "converged"
-
-    @property
-    def adjustment_mm(self) -> np.ndarray:
-        """(N, 3) reconciled minus measured landmark positions, mm."""
-        return self.reconciled - self.measured
 
 
 def model_decrease(step, df, residual, mapping, weight, damping, options, strand_weight) -> float:
