@@ -45,15 +45,17 @@ def point_maps(arms: np.ndarray) -> np.ndarray:
     return out
 
 
-def _add(jac: np.ndarray, rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, keep: np.ndarray) -> None:
-    """Add (n, 6, 6) ``blocks`` to ``jac`` (B, 6, B, 6) at body pairs (rows, cols) where ``keep``
-    (repeated pairs summed: one bincount, several times faster than ``np.add.at`` on four indices)."""
+def _add(jac: np.ndarray, rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, keep: np.ndarray | None = None
+         ) -> None:
+    """Add (n, 6, 6) ``blocks`` to ``jac`` (B, 6, B, 6) at body pairs (rows, cols) where ``keep`` (all if
+    None; repeated pairs summed: one bincount, several times faster than ``np.add.at`` on four indices)."""
     n_b = jac.shape[0]
-    rows, cols = rows[keep], cols[keep]
+    if keep is not None:
+        rows, cols, blocks = rows[keep], cols[keep], blocks[keep]
     if len(rows) and min(rows.min(), cols.min()) < 0:
         raise ValueError(f"body indices: expected >= 0 where kept, found {min(rows.min(), cols.min())}")
     pair = (rows * n_b + cols)[:, None] * 36 + np.arange(36)
-    flat = np.bincount(pair.ravel(), weights=blocks[keep].reshape(-1), minlength=n_b * n_b * 36)
+    flat = np.bincount(pair.ravel(), weights=blocks.reshape(-1), minlength=n_b * n_b * 36)
     jac += flat.reshape(n_b, n_b, 6, 6).transpose(0, 2, 1, 3)
 
 
@@ -91,7 +93,7 @@ def strand_jacobian(layout: Layout, geometry, forces: np.ndarray) -> np.ndarray:
     link = (valid.sum(axis=1) == 1)[s]                # fixed direction in its body: du = dtheta x u
     tw = forces[s[link], None, None] * _wrench_of_force(arms[s[link], k[link]])
     own[link, :, 3:] -= tw @ skew(pulls[s[link], k[link]])
-    _add(jac, body[s, k], body[s, k], own, np.ones(len(s), bool))
+    _add(jac, body[s, k], body[s, k], own)
     return jac
 
 
@@ -105,12 +107,12 @@ def _add_segments(jac, body, points, arms, present, forces) -> None:
     length = np.linalg.norm(segment, axis=-1)
     unit = segment / length[:, None]
     q = (np.eye(3) - unit[:, :, None] * unit[:, None, :]) * (forces[s] / length)[:, None, None]
-    keep, ends = np.ones(len(s), bool), (k, k + 1)
+    ends = (k, k + 1)
     for i, a in enumerate(ends):
         wq = _wrench_of_force(arms[s, a]) @ q
         for j, b in enumerate(ends):
             sign = -1.0 if i == j else 1.0
-            _add(jac, body[s, a], body[s, b], sign * (wq @ point_maps(arms[s, b])), keep)
+            _add(jac, body[s, a], body[s, b], sign * (wq @ point_maps(arms[s, b])))
 
 
 def load_jacobian(geometry, loads) -> np.ndarray:
@@ -118,7 +120,7 @@ def load_jacobian(geometry, loads) -> np.ndarray:
     n_b = geometry.body_position.shape[0]
     jac = np.zeros((n_b, 6, n_b, 6))
     arms = loads.point - geometry.body_position[loads.body]
-    _add(jac, loads.body, loads.body, _turn_block(loads.force, arms), np.ones(len(loads.body), bool))
+    _add(jac, loads.body, loads.body, _turn_block(loads.force, arms))
     return jac
 
 
@@ -153,9 +155,9 @@ def reaction_jacobian(layout: Layout, geometry, known: np.ndarray, centres: np.n
         for k in range(2):
             block = np.zeros_like(move)
             block[:, 3:] = -skew(known[:, :3]) @ maps[:, k]
-            _add(jac, body, owner[:, k], side * block, np.ones(len(body), bool))
+            _add(jac, body, owner[:, k], side * block)
         move[:, 3:, :3] = skew(known[:, :3])
-        _add(jac, body, body, side * move, np.ones(len(body), bool))
+        _add(jac, body, body, side * move)
         carry = np.zeros((len(body), 6, 6))
         carry[:, :3, :3] = np.eye(3)
         carry[:, 3:, 3:] = np.eye(3)

@@ -234,9 +234,9 @@ def unit_quaternions(frame: pd.DataFrame, columns: Sequence[str] = ("qw", "qx", 
     """``frame`` (read by :func:`read_table`) when its quaternion columns have unit length within
     ``tolerance``; else an InputError naming the first row that has not."""
     norm = np.linalg.norm(frame[list(columns)].to_numpy(float), axis=1)          # NaN stays NaN: flagged
-    bad = [i for i, n in enumerate(norm) if not abs(n - 1.0) <= tolerance]
-    if bad:
-        raise row_error(frame, bad[0], columns[0], "quaternion not of unit length",
+    bad = np.flatnonzero(~(np.abs(norm - 1.0) <= tolerance))
+    if bad.size:
+        raise row_error(frame, int(bad[0]), columns[0], "quaternion not of unit length",
                         expected=f"|q| = 1 within {tolerance:g}", found=round(float(norm[bad[0]]), 9))
     return frame
 
