@@ -68,6 +68,7 @@ LARGEST_PENALTY = 1e12     # mu at most (per N)
 PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
 SETTLED_STEPS = 10         # at the damping limit: converged if the equations hold and the last that many accepted
 SETTLED_CHI2 = 1e-4        # steps changed chi-square by under this of it (0.08 at 800: 2e-3 of its spread ~40)
+RULE_STEPS = 2             # first steps taken one at a time with the tension-only rule at their start (_first_steps)
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
 
 
@@ -363,6 +364,8 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         if accepted:
             positions, rotations, forces = trial[0], trial[1], new_forces
             damping = damping / 3.0 if ratio > 0.75 else damping
+            if len(history) - start >= iterations:    # no step left to take from here: no derivative needed
+                break
             point = _linearise(fit, positions, rotations, forces, bars, pins)
             merit, linear = trial_merit, None
             parts.append(_parts(fit, point, merit))
@@ -385,6 +388,24 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"
 
 
+def _first_steps(fit: _Fit, positions, rotations, forces, scale: float, history: list):
+    """The first ``RULE_STEPS`` steps one at a time, each with the bars the tension-only rule gives at
+    its start; the poses and forces reached (the first not accepted, or converged, ends them).
+
+    The measured posture is off the equilibrium by its noise, so the bars' state there is a noisy
+    one: a round converged on it had to be repeated with ~10 of ~100 bars changed (0.1 mm, 20
+    trials of the study: 2.7 rounds, 6.4 steps a reconciliation; with these steps 1.2 rounds, 4.0
+    steps and the same posture, chi-square to 1e-9)."""
+    for _ in range(min(RULE_STEPS, fit.options.max_iterations)):
+        bars = fit.problem.equations(positions, rotations).structural.bar_active
+        taken = len(history)
+        moved = _iterate(fit, positions, rotations, forces, scale, history, bars, 1)
+        if moved[3] == "converged" or len(history) == taken or not history[-1].accepted:
+            break
+        positions, rotations, forces = moved[:3]
+    return positions, rotations, forces
+
+
 def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: list):
     """Converge with the bars held, apply the tension-only rule at the result, repeat until it holds.
 
@@ -392,6 +413,7 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
     force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others.  Returns the poses,
     forces, status, message and the pinned bars' mask (S - 1, L, B)."""
     options, problem = fit.options, fit.problem
+    positions, rotations, forces = _first_steps(fit, positions, rotations, forces, scale, history)
     bars = problem.equations(positions, rotations).structural.bar_active
     states, pinned = [], np.zeros_like(bars)
     for _ in range(options.bar_rounds):

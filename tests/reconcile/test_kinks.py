@@ -81,3 +81,25 @@ def test_film_accuracy_noise_converges_with_the_rule_holding(model, subject, see
     assert out.residual < 1e-6
     assert out.result.largest_slack <= 1e-6 * out.result.largest_load_N
     assert 0.001 < out.statistics.p_value                                 # clean data pass the global test
+
+
+def test_first_steps_with_the_rule_save_a_round_and_reach_the_same_posture(model, subject, monkeypatch):
+    """The first steps, each with the bars of the tension-only rule at its start (_first_steps), end at
+    the posture the rounds alone reach (chi-square to 1e-6, group forces to 1e-3 N), in fewer steps
+    (a round converged with the bars of the noisy measured posture has to be repeated)."""
+    import solve.reconcile as module
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    steps, default = {}, module.RULE_STEPS
+    for rule_steps in (default, 0):
+        monkeypatch.setattr(module, "RULE_STEPS", rule_steps)
+        outs = [reconcile(model, upright, final, landmarks + np.random.default_rng(seed).normal(0.0, 0.1,
+                          landmarks.shape), isotropic(len(landmarks), 0.1)) for seed in (1, 2)]
+        assert all(out.converged for out in outs)
+        steps[rule_steps] = (sum(len(out.history) for out in outs), outs)
+    (few, ours), (many, rounds_only) = steps[default], steps[0]
+    assert default == 2 and few < many, (few, many)
+    for a, b in zip(ours, rounds_only):
+        assert abs(a.statistics.chi2 - b.statistics.chi2) < 1e-6 * b.statistics.chi2
+        assert np.abs(a.statistics.group_force_N - b.statistics.group_force_N).max() < 1e-3

@@ -243,8 +243,9 @@ def test_no_progress_ends_converged_only_where_the_equations_hold(model, subject
     """A window of 2 accepted steps and a tolerance of the whole merit make the no-progress rule fire
     at its first check, after 2 steps (decrease_tol 1e-300 keeps the first-order rule from ending
     first): converged if the equations hold to ``tol`` there; if not, the steps go on for one more
-    window and then stall."""
+    window and then stall (one round: no first steps with the rule at their start)."""
     import solve.reconcile as module
+    monkeypatch.setattr(module, "RULE_STEPS", 0)
     monkeypatch.setattr(module, "PROGRESS_STEPS", 2)
     monkeypatch.setattr(module, "PROGRESS_TOL", 1.0)
     upright = truth_poses(subject, "consistent_small", 0)
