@@ -1,0 +1,55 @@
+"""The closing LP at the reconciled posture: its second try with slack columns (solve.reconcile.closing_lp)."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from solve.consistent import ConsistencyProblem
+from solve.reconcile import CLOSING_SLACK_WEIGHT, closing_lp
+from tests.reconcile.conftest import truth_poses
+
+
+@pytest.fixture
+def truth_equations(model, subject):
+    """The problem, final poses and posture equations of the stored small truth (its exact LP is feasible),
+    and the largest load."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    problem = ConsistencyProblem(model, 1, upright)
+    return problem, final, problem.equations(*final), model.run(*problem.path(*final), tables=False).largest_load_N
+
+
+def exact_called_infeasible(model, monkeypatch):
+    """HiGHS's verdict at the edge of the feasible postures: the slack-free LP reported infeasible."""
+    solve = model.lp.solve
+
+    def verdict(geometry, options, **kwargs):
+        result = solve(geometry, options, **kwargs)
+        return replace(result, status="infeasible") if options.slack_weight is None else result
+
+    monkeypatch.setattr(model.lp, "solve", verdict)
+
+
+def test_an_exact_lp_called_infeasible_is_solved_again_with_slack(model, truth_equations, monkeypatch):
+    _, _, eq, scale = truth_equations
+    exact = closing_lp(model, eq)
+    assert exact.optimal
+    exact_called_infeasible(model, monkeypatch)
+    assert closing_lp(model, eq).status == "infeasible"                  # no tolerance: no second try
+    relaxed = closing_lp(model, eq, tolerance=1e-6 * scale)
+    assert relaxed.optimal and np.abs(relaxed.slack).max() <= 1e-6 * scale
+    assert np.abs(relaxed.strand_force_N - exact.strand_force_N).max() < 1e-6 * scale   # the criterion's forces
+    assert CLOSING_SLACK_WEIGHT >= 1e6
+
+
+def test_a_second_try_that_needs_slack_beyond_the_tolerance_is_not_kept(model, truth_equations, monkeypatch):
+    """0.05 mm off the truth the equations need slack: the exact LP's verdict stands."""
+    problem, (positions, rotations), _, scale = truth_equations
+    moved = positions.copy()
+    moved[problem.free, 0] += 0.05
+    eq = problem.equations(moved, rotations)
+    exact_called_infeasible(model, monkeypatch)
+    out = closing_lp(model, eq, tolerance=1e-6 * scale)
+    assert out.status == "infeasible"
+
