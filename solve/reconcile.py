@@ -57,7 +57,7 @@ from solve.reconcile_qp import (
     step_program,
     step_solver,
 )
-from solve.reconcile_result import Reconciliation, Step
+from solve.reconcile_result import Reconciliation, Step, closing_lp, forces_source
 from solve.reconcile_sampling import measurement_draws, sampled_spread
 from solve.reconcile_stats import Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
@@ -68,7 +68,6 @@ LARGEST_PENALTY = 1e12     # mu at most (per N)
 PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
 SETTLED_STEPS = 10         # at the damping limit: converged if the equations hold and the last that many accepted
 SETTLED_CHI2 = 1e-4        # steps changed chi-square by under this of it (0.08 at 800: 2e-3 of its spread ~40)
-CLOSING_SLACK_WEIGHT = 1e6  # per N: the closing LP's second try, with slack columns (closing_lp)
 REPORTED_RESIDUAL = 1e-6   # the reported forces balance the reconciled posture to this of the largest load
 RULE_STEPS = 2             # first steps taken one at a time with the tension-only rule at their start (_first_steps)
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
@@ -544,25 +543,6 @@ def moved_poses(poses: tuple, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(positions) + xi[:, :3], rotvec_to_matrix(xi[:, 3:]) @ np.asarray(rotations)
 
 
-def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0, tolerance: float | None = None):
-    """The deformed LP at a posture without slack columns (the chain's criterion, exact equations).
-
-    The reconciled posture lies where the balancing forces thin out (the fit pushes it to the edge of
-    the feasible postures), and there HiGHS can call this LP infeasible although forces balance the
-    posture to 1e-7 N (0.1 mm, through the node sets: 22 to 50 of 100 trials). With ``tolerance`` (N
-    or N mm) such an LP is solved once more with slack columns at ``CLOSING_SLACK_WEIGHT`` per N, and
-    that solution is kept if no equation's slack exceeds ``tolerance``.
-    """
-    s = model.settings
-    posture = {"dead_load_N": s.dead_load_N, "appliances": s.appliances, "known_reactions": eq.known, "tables": True}
-    exact = model.lp.solve(eq.geometry, model.options(flexion_fraction, slack=False), **posture)
-    if exact.optimal or tolerance is None:
-        return exact
-    options = replace(model.options(flexion_fraction, slack=True), slack_weight=CLOSING_SLACK_WEIGHT)
-    relaxed = model.lp.solve(eq.geometry, options, **posture)
-    return relaxed if relaxed.optimal and np.abs(relaxed.slack).max() <= tolerance else exact
-
-
 def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, history, pinned) -> Reconciliation:
     """The chain at the reconciled posture, its forces, and the statistics of the adjustment.
 
@@ -579,6 +559,7 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
     if residual > REPORTED_RESIDUAL:
         chain_forces = forces
         residual = float(np.abs(problem.missing_of(eq, forces)).max() / scale)
+    source = forces_source(closing if chain_forces is not forces else None)
     if closing is not None and closing.optimal:                  # the chain's pieces are those of ``eq``
         result = ChainResult(problem.upright, eq.structural, eq.known, closing, scale)
     else:                                                         # the slack LP's tables at the posture
@@ -594,4 +575,5 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
         statistics = reconciliation_statistics(fit, positions, rotations, chain_forces, jac, strands,
                                                ROTATION_ARM_MM, pin_rows)
     return Reconciliation(status, message, steps_p, steps_r, chain_forces, residual, result, fit.landmarks,
-                          fit.measured, fit.points(positions, rotations), fit.covariance, statistics, history)
+                          fit.measured, fit.points(positions, rotations), fit.covariance, statistics, history,
+                          forces_source=source)

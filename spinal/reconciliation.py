@@ -111,7 +111,7 @@ def summary_numbers(model: CompleteModel, rec: Reconciliation, slack: ChainResul
     adj = adjustment_table(model, rec, posture).sort_values("adjust_mm", ascending=False)
     numbers = {"status": rec.status, "message": rec.message, "steps": len(rec.history),
                "accepted_steps": int(sum(s.accepted for s in rec.history)),
-               "relative_residual": rec.residual,
+               "relative_residual": rec.residual, "forces_source": rec.forces_source,
                "largest_slack": rec.result.largest_slack if rec.result is not None else None,
                "largest_adjustments_mm": {r.landmark: float(r.adjust_mm) for r in adj.head(5).itertuples()},
                "groups": group_table(model, rec, slack).to_dict(orient="records")}
@@ -132,6 +132,8 @@ def summary_lines(numbers: dict) -> list[str]:
     """Console lines of the reconciliation."""
     lines = [f"reconcile: {numbers['status']}{' (' + numbers['message'] + ')' if numbers['message'] else ''}, "
              f"{numbers['steps']} steps, residual {_shown(numbers['relative_residual'], '.2e')} of the largest load"]
+    if numbers.get("forces_source"):
+        lines.append(f"reconcile: forces: {numbers['forces_source']}")
     if "chi2" in numbers:
         lines.append(f"reconcile: chi2 {numbers['chi2']:.1f} on {numbers['dof']} dof, "
                      f"p = {_shown(numbers['p_value'], '.3f')}; "

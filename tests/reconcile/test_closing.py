@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from solve.consistent import ConsistencyProblem
-from solve.reconcile import CLOSING_SLACK_WEIGHT, closing_lp
-from tests.reconcile.conftest import truth_poses
+from solve.reconcile import reconcile
+from solve.reconcile_result import CLOSING_SLACK_WEIGHT, closing_lp, forces_source
+from tests.reconcile.conftest import isotropic, truth_poses
 
 
 @pytest.fixture
@@ -53,3 +54,16 @@ def test_a_second_try_that_needs_slack_beyond_the_tolerance_is_not_kept(model, t
     out = closing_lp(model, eq, tolerance=1e-6 * scale)
     assert out.status == "infeasible"
 
+
+
+def test_the_source_of_the_reported_forces_is_named(model, subject, truth_equations, monkeypatch):
+    _, final, eq, _ = truth_equations
+    exact = closing_lp(model, eq)
+    assert forces_source(exact) == "the closing LP (exact equations)"
+    assert forces_source(replace(exact, slack=np.array([0.0, -2e-8]))).startswith(
+        "the closing LP with slack columns (largest slack 2e-08")
+    assert forces_source(None).startswith("the reconciliation's own iterate")
+    upright = truth_poses(subject, "consistent_small", 0)
+    landmarks = model.geometry(*final).landmark_position
+    out = reconcile(model, upright, final, landmarks, isotropic(len(landmarks), 0.1))
+    assert out.forces_source == "the closing LP (exact equations)"

@@ -112,6 +112,7 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     assert (out / "deformed").is_dir() and (out / "reconciled" / "adjustments.csv").is_file()
     block = json.loads((out / "summary.json").read_text(), parse_constant=_no_nan)["reconcile"]
     assert block["status"] == "converged" and block["upright_error"] == UPRIGHT_COUNTED
+    assert block["forces_source"].startswith("the closing LP")                 # the criterion's forces
     assert 800 < block["dof"] < 873 and 0.0 <= block["p_value"] <= 1.0
     residuals = pd.read_csv(out / "reconciled" / "residuals.csv")
     assert residuals["slack"].abs().max() < 1e-6
@@ -333,9 +334,11 @@ def test_summary_lines_show_a_rounded_zero_without_a_sign_and_a_missing_number_a
     from spinal.reconciliation import summary_lines
 
     numbers = {"status": "converged", "message": "", "steps": 3, "relative_residual": None,
+               "forces_source": "the closing LP (exact equations)",
                "groups": [{"group": "internal_oblique", "reconciled_force_N": -1e-9, "reconciled_se_N": 1.24,
                            "slack_lp_force_N": 563.8}]}
     lines = summary_lines(numbers)
     assert "residual n/a of the largest load" in lines[0]
-    assert lines[1].split()[2] == "0.0" and "-0.0" not in lines[1]
-    assert "+- 1.2 N (slack LP 563.8 N)" in lines[1]
+    assert lines[1] == "reconcile: forces: the closing LP (exact equations)"
+    assert lines[2].split()[2] == "0.0" and "-0.0" not in lines[2]
+    assert "+- 1.2 N (slack LP 563.8 N)" in lines[2]
