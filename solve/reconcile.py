@@ -22,10 +22,12 @@ equations' curvature spoils; lambda is a Levenberg-Marquardt trust region adapte
 actual to predicted decrease of ``chi2 + mu (|missing|_1 + |pinned bar forces|_1)``.
 J is the semi-analytic derivative of :mod:`solve.wrench_derivative` (a few ms instead of 102 chain
 evaluations).  The structure's bars are held on or off while the iteration converges, the
-tension-only rule is applied at the result and the rounds repeat until it holds; a bar whose state
-alternates between rounds sits at its kink and is pinned at zero force (:mod:`solve.reconcile_bars`).
-At the reconciled posture the strand forces are the chain's own deformed LP without slack (its
-criterion picks F among the balancing ones; the geometry cannot); an optional effort term
+tension-only rule is applied at the result and the rounds repeat until it holds (the first two
+steps each take the rule at their start); a bar whose state alternates between rounds sits at its
+kink and is pinned at zero force (:mod:`solve.reconcile_bars`). At the reconciled posture the strand
+forces are the chain's own deformed LP without slack, or with slack within 1e-6 of the largest load
+where HiGHS calls that LP infeasible (its criterion picks F among the balancing ones; the geometry
+cannot; :func:`solve.reconcile_result.closing_lp`); an optional effort term
 ``effort_weight * sum(w F)`` (off by default) makes each step prefer cheap forces.
 """
 
@@ -157,6 +159,7 @@ class _Fit:
         self.strand_weight = layout.strand_weight
         self.qp = step_solver()                     # the steps' QPs
         self.penalty = options.residual_penalty     # mu, raised above the multipliers as they appear
+        self.damping = options.damping              # the last _iterate's damping (carried by _first_steps)
 
     def points(self, positions, rotations) -> np.ndarray:
         steps_p, steps_r = self.problem.path(positions, rotations)
@@ -303,18 +306,20 @@ def _parts(fit: _Fit, point: _Point, merit: float) -> tuple[float, float]:
 
 
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
-             pins: PinnedBars | None = None):
+             pins: PinnedBars | None = None, damping: float | None = None):
     """Damped SQP steps on the constrained fit with the structure's bars held (``bars``; the ``pins``
-    held at zero force).  Each step solves the linearised problem with its bounds exactly
+    held at zero force), from ``damping`` (default ``options.damping``; the damping reached is left in
+    ``fit.damping``).  Each step solves the linearised problem with its bounds exactly
     (:mod:`solve.reconcile_qp`); a step whose actual decrease falls short of the predicted one is
     given the second-order correction and kept if that lowers the merit."""
     options = fit.options
-    damping = options.damping
+    damping = options.damping if damping is None else damping
     point = _linearise(fit, positions, rotations, forces, bars, pins)
     merit = point.merit(fit, positions, rotations, forces)
     linear = None                                 # r, G, G' W G and the elimination at the iterate (reset on accept)
     start, parts = len(history), [_parts(fit, point, merit)]    # of the start and each accepted point
     while len(history) - start < iterations:
+        fit.damping = damping
         residual = point.violation() / scale
         if _settled(parts, fit.penalty, PROGRESS_STEPS):
             # chi-square settled far below its own spread (sqrt(2 dof) ~ 40): converged where the equations
@@ -386,25 +391,32 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
                             f"{SETTLED_CHI2:g} of it")
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
+    fit.damping = damping
     return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all"
 
 
 def _first_steps(fit: _Fit, positions, rotations, forces, scale: float, history: list):
-    """The first ``RULE_STEPS`` steps one at a time, each with the bars the tension-only rule gives at
-    its start; the poses and forces reached (the first not accepted, or converged, ends them).
+    """The first ``RULE_STEPS`` accepted steps one at a time, each with the bars the tension-only rule
+    gives at its start; the damping is carried from one trial to the next (a rejected step is tried
+    again with more damping, not repeated) and into the first round. Returns the poses, forces and
+    damping reached (a start that converges or stalls ends them early).
 
     The measured posture is off the equilibrium by its noise, so the bars' state there is a noisy
     one: a round converged on it had to be repeated with ~10 of ~100 bars changed (0.1 mm, 20
     trials of the study: 2.7 rounds, 6.4 steps a reconciliation; with these steps 1.2 rounds, 4.0
     steps and the same posture, chi-square to 1e-9)."""
-    for _ in range(min(RULE_STEPS, fit.options.max_iterations)):
+    damping, accepted = fit.options.damping, 0
+    while accepted < RULE_STEPS and len(history) < fit.options.max_iterations:
         bars = fit.problem.equations(positions, rotations).structural.bar_active
         taken = len(history)
-        moved = _iterate(fit, positions, rotations, forces, scale, history, bars, 1)
-        if moved[3] == "converged" or len(history) == taken or not history[-1].accepted:
-            break
-        positions, rotations, forces = moved[:3]
-    return positions, rotations, forces
+        moved = _iterate(fit, positions, rotations, forces, scale, history, bars, 1, damping=damping)
+        if moved[3] != "max_iterations" or len(history) == taken:
+            break                                 # converged or stalled at this posture: the rounds take it on
+        damping = fit.damping
+        if history[-1].accepted:
+            positions, rotations, forces = moved[:3]
+            accepted += 1
+    return positions, rotations, forces, damping
 
 
 def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: list):
@@ -414,16 +426,17 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
     force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others.  Returns the poses,
     forces, status, message and the pinned bars' mask (S - 1, L, B)."""
     options, problem = fit.options, fit.problem
-    positions, rotations, forces = _first_steps(fit, positions, rotations, forces, scale, history)
+    positions, rotations, forces, damping = _first_steps(fit, positions, rotations, forces, scale, history)
     bars = problem.equations(positions, rotations).structural.bar_active
     states, pinned = [], np.zeros_like(bars)
     for _ in range(options.bar_rounds):
         left = options.max_iterations - len(history)
         if left <= 0:
-            return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps", pinned
+            return positions, rotations, forces, "max_iterations", f"{options.max_iterations} steps in all", pinned
         pins = pin(problem, pinned) if pinned.any() else None
         positions, rotations, forces, status, message = _iterate(fit, positions, rotations, forces, scale, history,
-                                                                 bars | pinned, left, pins)
+                                                                 bars | pinned, left, pins, damping)
+        damping = None                            # later rounds start from the options' damping
         if status != "converged":
             return positions, rotations, forces, status, message, pinned
         rule = problem.equations(positions, rotations).structural.bar_active
@@ -560,9 +573,9 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
         chain_forces = forces
         residual = float(np.abs(problem.missing_of(eq, forces)).max() / scale)
     source = forces_source(closing if chain_forces is not forces else None)
-    if closing is not None and closing.optimal:                  # the chain's pieces are those of ``eq``
+    if chain_forces is not forces:                 # the closing LP's forces: the chain's pieces are those of ``eq``
         result = ChainResult(problem.upright, eq.structural, eq.known, closing, scale)
-    else:                                                         # the slack LP's tables at the posture
+    else:                                          # the slack LP's tables at the posture
         result = model.run(steps_p, steps_r, tables=True)
     statistics = None
     if status == "converged":

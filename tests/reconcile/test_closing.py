@@ -1,4 +1,5 @@
-"""The closing LP at the reconciled posture: its second try with slack columns (solve.reconcile.closing_lp)."""
+"""The closing LP at the reconciled posture: its second try with slack columns
+(solve.reconcile_result.closing_lp) and the forces a reconciliation reports."""
 
 from dataclasses import replace
 
@@ -67,3 +68,36 @@ def test_the_source_of_the_reported_forces_is_named(model, subject, truth_equati
     landmarks = model.geometry(*final).landmark_position
     out = reconcile(model, upright, final, landmarks, isotropic(len(landmarks), 0.1))
     assert out.forces_source == "the closing LP (exact equations)"
+
+
+def test_the_second_try_is_kept_only_within_the_tolerance(model, truth_equations, monkeypatch):
+    """A posture 1e-6 mm off the truth needs slack (the discs' stiffness: 0.02 N mm): kept under twice
+    that, not under half."""
+    problem, (positions, rotations), _, _ = truth_equations
+    moved = positions.copy()
+    moved[problem.free, 0] += 1e-6
+    eq = problem.equations(moved, rotations)
+    exact_called_infeasible(model, monkeypatch)
+    model.lp.solver.reset()
+    needed = np.abs(closing_lp(model, eq, tolerance=np.inf).slack).max()
+    assert needed > 0
+    model.lp.solver.reset()
+    assert closing_lp(model, eq, tolerance=2.0 * needed).optimal
+    model.lp.solver.reset()
+    assert closing_lp(model, eq, tolerance=0.5 * needed).status == "infeasible"
+
+
+def test_forces_that_do_not_balance_the_posture_fall_back_to_the_iterations_own(model, subject, monkeypatch):
+    """A closing LP whose forces leave more than 1e-6 of the largest load unbalanced is not used: the
+    forces, and the tables, are then the iteration's (and the slack LP's at the posture)."""
+    import solve.reconcile as module
+    closing = module.closing_lp
+    monkeypatch.setattr(module, "closing_lp", lambda *args, **kwargs: replace(
+        closing(*args, **kwargs), strand_force_N=np.zeros(len(model.lp.layout.strand_names))))
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    out = reconcile(model, upright, final, landmarks, isotropic(len(landmarks), 0.1))
+    assert out.converged and out.forces_source.startswith("the reconciliation's own iterate")
+    assert out.residual < 1e-6 and out.strand_force_N.sum() > 100.0        # balancing forces, not the zeros
+    assert out.result.deformed.strand_force_N.sum() > 100.0                   # the tables are not the zeros' LP

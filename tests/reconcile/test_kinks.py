@@ -99,7 +99,38 @@ def test_first_steps_with_the_rule_save_a_round_and_reach_the_same_posture(model
         assert all(out.converged for out in outs)
         steps[rule_steps] = (sum(len(out.history) for out in outs), outs)
     (few, ours), (many, rounds_only) = steps[default], steps[0]
-    assert default == 2 and few < many, (few, many)
+    assert default == 2 and few <= many // 2 + 2, (few, many)      # 6 against 12 on these seeds
     for a, b in zip(ours, rounds_only):
         assert abs(a.statistics.chi2 - b.statistics.chi2) < 1e-6 * b.statistics.chi2
         assert np.abs(a.statistics.group_force_N - b.statistics.group_force_N).max() < 1e-3
+
+
+def test_a_rejected_first_step_is_tried_again_with_more_damping_not_repeated(model, subject, monkeypatch):
+    """1 mm noise, seed 1: the first trial step is rejected; the next one is 10 times as damped (the first
+    steps carry their damping), and the whole reconciliation takes no more steps than the rounds alone."""
+    import solve.reconcile as module
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(1).normal(0.0, 1.0, landmarks.shape)
+    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 1.0))
+    assert out.converged and not out.history[0].accepted
+    assert out.history[1].damping == pytest.approx(10.0 * out.history[0].damping)
+    monkeypatch.setattr(module, "RULE_STEPS", 0)
+    rounds_only = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 1.0))
+    assert len(out.history) <= len(rounds_only.history)
+    assert abs(out.statistics.chi2 - rounds_only.statistics.chi2) < 1e-6 * rounds_only.statistics.chi2
+
+
+@pytest.mark.parametrize("budget", [1, 2, 3])
+def test_the_first_steps_keep_to_the_step_budget(model, subject, budget):
+    """0.1 mm noise, seed 1, needs 3 steps: with a budget of 1 to 3 no more are taken, and the
+    reconciliation ends on the budget."""
+    upright = truth_poses(subject, "consistent_small", 0)
+    final = truth_poses(subject, "consistent_small", 1)
+    landmarks = model.geometry(*final).landmark_position
+    noisy = landmarks + np.random.default_rng(1).normal(0.0, 0.1, landmarks.shape)
+    options = ReconcileOptions(max_iterations=budget)
+    out = reconcile(model, upright, final, noisy, isotropic(len(landmarks), 0.1), options)
+    assert len(out.history) == budget
+    assert out.status == "max_iterations" and out.message == f"{budget} steps in all"
