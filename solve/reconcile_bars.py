@@ -80,13 +80,19 @@ def pin(problem, mask: np.ndarray) -> PinnedBars:
 
 def pinned_rows(problem, pins: PinnedBars, positions, rotations, bars) -> tuple[np.ndarray, np.ndarray]:
     """(P,) pinned bars' forces (N) and their derivative (P, E) by the unknowns (central differences
-    over ``pins.columns``, bars held as ``bars``)."""
-    values = pins.forces(problem.equations(positions, rotations, bars))
+    over ``pins.columns``, bars held as ``bars``; the structural analysis alone, not the LP's rows)."""
+    values = _bar_forces(problem, pins, positions, rotations, bars)
     jacobian = np.zeros((pins.count, problem.n_unknowns))
     for column in pins.columns:
         unit = np.zeros(problem.n_unknowns)
         unit[column] = PIN_STEP_MM
-        ahead = pins.forces(problem.equations(*apply_step(positions, rotations, problem.free, unit), bars))
-        behind = pins.forces(problem.equations(*apply_step(positions, rotations, problem.free, -unit), bars))
+        ahead = _bar_forces(problem, pins, *apply_step(positions, rotations, problem.free, unit), bars)
+        behind = _bar_forces(problem, pins, *apply_step(positions, rotations, problem.free, -unit), bars)
         jacobian[:, column] = (ahead - behind) / (2 * PIN_STEP_MM)
     return values, jacobian
+
+
+def _bar_forces(problem, pins: PinnedBars, positions, rotations, bars) -> np.ndarray:
+    """(P,) N, the pinned bars' forces at these final poses (what :meth:`PinnedBars.forces` reads from
+    the posture equations, from the structural analysis of the path only)."""
+    return problem.model.structural(*problem.path(positions, rotations), bars).bar_force[pins.mask]
