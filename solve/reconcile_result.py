@@ -11,6 +11,7 @@ from solve.chain import ChainResult, CompleteModel
 from solve.reconcile_stats import Statistics
 
 CLOSING_SLACK_WEIGHT = 1e6  # per N: the closing LP's second try, with slack columns (closing_lp)
+OWN_FORCES = "the reconciliation's own iterate"   # forces_source when no closing LP's forces are reported
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,11 @@ class Reconciliation:
         return self.status == "converged"
 
     @property
+    def forces_from_closing_lp(self) -> bool:
+        """The reported forces are a closing LP's (the chain criterion's), exact or with slack within tolerance."""
+        return bool(self.forces_source) and not self.forces_source.startswith(OWN_FORCES)
+
+    @property
     def adjustment_mm(self) -> np.ndarray:
         """(N, 3) reconciled minus measured landmark positions, mm."""
         return self.reconciled - self.measured
@@ -94,8 +100,7 @@ def forces_source(closing) -> str:
     """Where a reconciliation's reported forces come from: ``closing``, the closing LP whose forces are
     reported, or None (the reconciliation's own forces: not converged, or no closing LP within tolerance)."""
     if closing is None:
-        return ("the reconciliation's own iterate (no closing LP: not converged, or none balances the posture "
-                "within tolerance)")
+        return f"{OWN_FORCES} (no closing LP: not converged, or none balances the posture within tolerance)"
     if len(closing.slack) and np.abs(closing.slack).max() > 0:
         return f"the closing LP with slack columns (largest slack {np.abs(closing.slack).max():.2g} N or N mm)"
     return "the closing LP (exact equations)"

@@ -35,8 +35,10 @@ def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names) ->
     Returns ``reconciled_`` + the force columns (N, % of the truth), ``reconciled_se_<group>_N``
     (posterior SE, N), ``reconciled_converged`` (bool), ``reconciled_status``,
     ``reconciled_steps`` (trial SQP steps), ``reconciled_chi2``, ``reconciled_dof``,
-    ``reconciled_p_value``, ``reconciled_suspects`` (landmarks beyond the gross-error threshold)
-    and ``reconciled_largest_adjustment_mm``; the statistics are NaN when it did not converge
+    ``reconciled_p_value``, ``reconciled_suspects`` (landmarks beyond the gross-error threshold),
+    ``reconciled_largest_adjustment_mm`` and ``reconciled_closing_lp`` (bool: the forces are the
+    closing LP's, :attr:`solve.reconcile.Reconciliation.forces_from_closing_lp`); the statistics are
+    NaN when it did not converge
     (they are computed only at a converged solution).
     """
     stats = rec.statistics if rec.converged else None
@@ -51,5 +53,5 @@ def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names) ->
             f"{PREFIX}dof": float(stats.dof) if stats is not None else nan,          # float: NaN when not converged
             f"{PREFIX}p_value": float(stats.p_value) if stats is not None else nan,
             f"{PREFIX}suspects": float(len(stats.suspects)) if stats is not None else nan,
-            f"{PREFIX}largest_adjustment_mm": largest}
+            f"{PREFIX}largest_adjustment_mm": largest, f"{PREFIX}closing_lp": rec.forces_from_closing_lp}
     return row

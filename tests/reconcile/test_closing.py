@@ -67,7 +67,7 @@ def test_the_source_of_the_reported_forces_is_named(model, subject, truth_equati
     upright = truth_poses(subject, "consistent_small", 0)
     landmarks = model.geometry(*final).landmark_position
     out = reconcile(model, upright, final, landmarks, isotropic(len(landmarks), 0.1))
-    assert out.forces_source == "the closing LP (exact equations)"
+    assert out.forces_source == "the closing LP (exact equations)" and out.forces_from_closing_lp
 
 
 def test_the_second_try_is_kept_only_within_the_tolerance(model, truth_equations, monkeypatch):
@@ -99,5 +99,6 @@ def test_forces_that_do_not_balance_the_posture_fall_back_to_the_iterations_own(
     landmarks = model.geometry(*final).landmark_position
     out = reconcile(model, upright, final, landmarks, isotropic(len(landmarks), 0.1))
     assert out.converged and out.forces_source.startswith("the reconciliation's own iterate")
+    assert not out.forces_from_closing_lp
     assert out.residual < 1e-6 and out.strand_force_N.sum() > 100.0        # balancing forces, not the zeros
     assert out.result.deformed.strand_force_N.sum() > 100.0                   # the tables are not the zeros' LP

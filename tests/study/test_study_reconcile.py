@@ -92,6 +92,8 @@ def test_reconciled_columns_exist_with_sane_values(reconciled_study):
               (("force", "N"), ("force_error", "N"), ("force_error", "pct"), ("se", "N"))}
     assert names <= set(trials.columns)
     assert trials["reconciled_converged"].dtype == bool and (trials["reconciled_steps"] >= 1).all()
+    assert trials["reconciled_closing_lp"].dtype == bool
+    assert (trials["reconciled_closing_lp"] == trials["reconciled_converged"]).all()   # the criterion's forces
     done = trials[trials["reconciled_converged"]]
     # all 6 converge here (100 of 100 trials of benchmarks/mc_reconcile.py do at 0.1 mm)
     assert len(done) == len(trials), trials["reconciled_status"].tolist()
@@ -168,6 +170,7 @@ def test_a_reconciliation_that_does_not_converge_is_a_row_with_nan_forces(tmp_pa
     assert not trials["reconciled_converged"].any()
     assert set(trials["reconciled_status"]) <= {"max_iterations", "stalled"}
     assert (trials["reconciled_steps"] <= 1).all()
+    assert not trials["reconciled_closing_lp"].any()                # no closing LP without convergence
     reconciled = [c for c in trials.columns if c.startswith("reconciled_force") or c.startswith("reconciled_se_")]
     assert trials[reconciled + ["reconciled_chi2", "reconciled_dof", "reconciled_p_value"]].isna().all().all()
     assert trials["force_total_N"].notna().all()                    # the slack LP's columns are unaffected
