@@ -70,6 +70,7 @@ LARGEST_PENALTY = 1e12     # mu at most (per N)
 PROGRESS_STEPS, PROGRESS_TOL = 50, 1e-6   # that many accepted steps lowering the merit by less than this of it stop
 SETTLED_STEPS = 10         # at the damping limit: converged if the equations hold and the last that many accepted
 SETTLED_CHI2 = 1e-4        # steps changed chi-square by under this of it (0.08 at 800: 2e-3 of its spread ~40)
+SETTLED_LEAST = 3          # (over the steps since the equations held: at least this many of them)
 REPORTED_RESIDUAL = 1e-6   # the reported forces balance the reconciled posture to this of the largest load
 RULE_STEPS = 2             # first steps taken one at a time with the tension-only rule at their start (_first_steps)
 DERIVATIVES = {"semi_analytic": missing_jacobian, "finite_difference": finite_difference_jacobian}
@@ -290,10 +291,15 @@ def _settled(parts: list, penalty: float, window: int) -> bool:
     return before + penalty * violated - merit <= PROGRESS_TOL * (1.0 + merit)
 
 
-def _objective_settled(parts: list, window: int) -> bool:
-    """The last ``window`` accepted steps changed the objective (chi2 + effort) by under ``SETTLED_CHI2``
-    of it, either way (not a feasibility restoration that traded chi-square for the penalty)."""
-    if len(parts) <= window:
+def _objective_settled(parts: list, window: int, held: float) -> bool:
+    """The last ``window`` (at least ``SETTLED_LEAST``) accepted steps with the equations held (violation
+    at most ``held``; a feasibility restoration trades chi-square for the penalty and is not judged)
+    changed the objective (chi2 + effort) by under ``SETTLED_CHI2`` of it, either way."""
+    trailing = 0
+    while trailing < len(parts) and parts[-1 - trailing][1] <= held:
+        trailing += 1
+    window = min(window, trailing - 1)
+    if window < min(SETTLED_LEAST, SETTLED_STEPS):
         return False
     before, objective = parts[-window - 1][0], parts[-1][0]
     return abs(before - objective) <= SETTLED_CHI2 * (1.0 + abs(objective))
@@ -381,14 +387,14 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
         else:                                     # (after a rejected undamped step: from the damping before it)
             damping = max(damping, confirming or 0.0, 1e-6) * 10.0
             if damping > 1e14:
-                if residual <= options.tol and _objective_settled(parts, SETTLED_STEPS):
+                if residual <= options.tol and _objective_settled(parts, SETTLED_STEPS, options.tol * scale):
                     # the linear model fails at every scale where the equations hold and chi-square has
                     # settled (a 1 mm trial: 2e-4 to 5e-3 over its last 10 steps, against a spread of ~40;
                     # the merit itself can still fall there: mu had risen to 1e10 with the damped steps'
                     # multipliers, and the equations' round-off dominated it)
                     return (positions, rotations, forces, "converged", f"no step lowers the merit at any "
-                            f"damping; the last {SETTLED_STEPS} accepted steps changed chi-square by under "
-                            f"{SETTLED_CHI2:g} of it")
+                            f"damping; the last accepted steps with the equations held changed chi-square by "
+                            f"under {SETTLED_CHI2:g} of it")
                 return (positions, rotations, forces, "stalled",
                         "damping above 1e14 per mm^2: no step decreases the merit")
     fit.damping = damping

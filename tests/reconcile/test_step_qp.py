@@ -287,18 +287,25 @@ def test_penalty_is_raised_above_the_multipliers_at_small_sigma(model, subject):
     assert fit.penalty > 1.05 * ReconcileOptions().residual_penalty
 
 
-@pytest.mark.parametrize("tolerance, status", [(1.0, "converged"), (1e-300, "stalled")])
-def test_at_the_damping_limit_a_settled_fit_is_converged(model, subject, monkeypatch, tolerance, status):
+@pytest.mark.parametrize("equations_tol, window, least, tolerance, status", [
+    (1e-2, 2, 3, 1.0, "converged"), (1e-2, 2, 3, 1e-300, "stalled"),   # every accepted point holds at 1e-2
+    (1e-2, 10, 3, 1.0, "converged"), (1e-2, 10, 4, 1.0, "stalled"),    # a round shorter than the window
+    (1e-8, 2, 3, 1.0, "stalled")])                                     # at 1e-8 only the last point holds
+def test_at_the_damping_limit_a_settled_fit_is_converged(model, subject, monkeypatch, equations_tol, window, least,
+                                                         tolerance, status):
     """Every trial step after the third made worse by 1 (so none is accepted and the damping climbs past
     its limit; decrease_tol 1e-300 keeps the first-order rule from ending first): converged where the
-    equations hold and the last accepted steps had settled chi-square (a window of 2, ``tolerance`` of
-    it), stalled where they had not."""
+    equations hold and chi-square had settled (``tolerance`` of it) over the last ``window`` accepted
+    steps whose equations held to ``equations_tol`` (fewer, if at least ``least``), stalled where it had
+    not. At the default 1e-8 the first two accepted points restore the equations (chi-square 822.5 to
+    818.5 and back to 819.5): that is not judged, and one held point is too few."""
     from dataclasses import replace
 
     import solve.reconcile as module
     fit, final, chain = _noisy_fit(model, subject, 0.1)
-    fit.options = replace(fit.options, decrease_tol=1e-300)
-    monkeypatch.setattr(module, "SETTLED_STEPS", 2)
+    fit.options = replace(fit.options, decrease_tol=1e-300, tol=equations_tol)
+    monkeypatch.setattr(module, "SETTLED_STEPS", window)
+    monkeypatch.setattr(module, "SETTLED_LEAST", least)
     monkeypatch.setattr(module, "SETTLED_CHI2", tolerance)
     calls = [0]
 
