@@ -314,10 +314,10 @@ def _parts(fit: _Fit, point: _Point, merit: float) -> tuple[float, float]:
 def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: list, bars, iterations: int,
              pins: PinnedBars | None = None, damping: float | None = None):
     """Damped SQP steps on the constrained fit with the structure's bars held (``bars``; the ``pins``
-    held at zero force), from ``damping`` (default ``options.damping``; the damping reached is left in
-    ``fit.damping``).  Each step solves the linearised problem with its bounds exactly
-    (:mod:`solve.reconcile_qp`); a step whose actual decrease falls short of the predicted one is
-    given the second-order correction and kept if that lowers the merit."""
+    held at zero force), from ``damping`` (default ``options.damping``; where the step budget ends
+    them, the damping reached is left in ``fit.damping``).  Each step solves the linearised problem
+    with its bounds exactly (:mod:`solve.reconcile_qp`); a step whose actual decrease falls short of
+    the predicted one is given the second-order correction and kept if that lowers the merit."""
     options = fit.options
     damping = options.damping if damping is None else damping
     point = _linearise(fit, positions, rotations, forces, bars, pins)
@@ -325,7 +325,6 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
     linear = None                                 # r, G, G' W G and the elimination at the iterate (reset on accept)
     start, parts = len(history), [_parts(fit, point, merit)]    # of the start and each accepted point
     while len(history) - start < iterations:
-        fit.damping = damping
         residual = point.violation() / scale
         if _settled(parts, fit.penalty, PROGRESS_STEPS):
             # chi-square settled far below its own spread (sqrt(2 dof) ~ 40): converged where the equations
@@ -404,16 +403,16 @@ def _iterate(fit: _Fit, positions, rotations, forces, scale: float, history: lis
 def _first_steps(fit: _Fit, positions, rotations, forces, scale: float, history: list):
     """The first ``RULE_STEPS`` accepted steps one at a time, each with the bars the tension-only rule
     gives at its start; the damping is carried from one trial to the next (a rejected step is tried
-    again with more damping, not repeated) and into the first round. Returns the poses, forces and
-    damping reached (a start that converges or stalls ends them early).
+    again with more damping, not repeated) and into the first round. Returns the poses, forces,
+    damping and the rule's bars reached (a start that converges or stalls ends them early).
 
     The measured posture is off the equilibrium by its noise, so the bars' state there is a noisy
     one: a round converged on it had to be repeated with ~10 of ~100 bars changed (0.1 mm, 20
     trials of the study: 2.7 rounds, 6.4 steps a reconciliation; with these steps 1.2 rounds, 4.0
     steps and the same posture, chi-square to 1e-9)."""
     damping, accepted = fit.options.damping, 0
+    bars = fit.problem.equations(positions, rotations).structural.bar_active
     while accepted < RULE_STEPS and len(history) < fit.options.max_iterations:
-        bars = fit.problem.equations(positions, rotations).structural.bar_active
         taken = len(history)
         moved = _iterate(fit, positions, rotations, forces, scale, history, bars, 1, damping=damping)
         if moved[3] != "max_iterations" or len(history) == taken:
@@ -422,7 +421,8 @@ def _first_steps(fit: _Fit, positions, rotations, forces, scale: float, history:
         if history[-1].accepted:
             positions, rotations, forces = moved[:3]
             accepted += 1
-    return positions, rotations, forces, damping
+            bars = fit.problem.equations(positions, rotations).structural.bar_active
+    return positions, rotations, forces, damping, bars
 
 
 def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: list):
@@ -432,8 +432,7 @@ def _bar_rounds(fit: _Fit, positions, rotations, forces, scale: float, history: 
     force, :mod:`solve.reconcile_bars`) and the rule is then checked on the others.  Returns the poses,
     forces, status, message and the pinned bars' mask (S - 1, L, B)."""
     options, problem = fit.options, fit.problem
-    positions, rotations, forces, damping = _first_steps(fit, positions, rotations, forces, scale, history)
-    bars = problem.equations(positions, rotations).structural.bar_active
+    positions, rotations, forces, damping, bars = _first_steps(fit, positions, rotations, forces, scale, history)
     states, pinned = [], np.zeros_like(bars)
     for _ in range(options.bar_rounds):
         left = options.max_iterations - len(history)
@@ -578,8 +577,9 @@ def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, his
     if residual > REPORTED_RESIDUAL:
         chain_forces = forces
         residual = float(np.abs(problem.missing_of(eq, forces)).max() / scale)
-    source = forces_source(closing if chain_forces is not forces else None)
-    if chain_forces is not forces:                 # the closing LP's forces: the chain's pieces are those of ``eq``
+    from_closing = chain_forces is not forces
+    source = forces_source(closing if from_closing else None)
+    if from_closing:                               # the closing LP's forces: the chain's pieces are those of ``eq``
         result = ChainResult(problem.upright, eq.structural, eq.known, closing, scale)
     else:                                          # the slack LP's tables at the posture
         result = model.run(steps_p, steps_r, tables=True)
