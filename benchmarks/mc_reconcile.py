@@ -21,6 +21,7 @@ group force (ratio).
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --save mc.json  # sampled SEs
     .venv/bin/python -m benchmarks.mc_reconcile --report mc.json  # again, from the saved trials
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --upright noisy   # films of both postures
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --upright registered --criterion quadratic
 """
 
 import argparse
@@ -35,7 +36,7 @@ from scipy.stats import kstest
 
 from geometry.nodes import body_model, build_node_sets, fit_postures, upright_frame_readings
 from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix
-from solve.chain import CompleteModel
+from solve.chain import ChainSettings, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.reconcile import ReconcileOptions, reconcile
 from solve.wrench_derivative import missing_jacobian
@@ -50,9 +51,9 @@ UPRIGHT_MODES = ("exact", "noisy", "noisy-held", "registered", "registered-per-b
 _STATE = {}
 
 
-def _setup(margin_N: float = 0.0):
+def _setup(margin_N: float = 0.0, criterion: str = "linear"):
     subject = load_subject(ROOT / "sample_data/boy11")
-    model = CompleteModel.from_subject(subject)
+    model = CompleteModel.from_subject(subject, ChainSettings(criterion=criterion))
     poses = read_poses(ROOT / "sample_data/boy11/postures/consistent_small.csv")
     out = []
     for step in (0, 1):
@@ -62,7 +63,7 @@ def _setup(margin_N: float = 0.0):
     if margin_N > 0:
         out[1] = interior_truth(model, problem, out[1], margin_N)
     _STATE.update(model=model, upright=out[0], final=out[1], model_path=lambda final: problem.path(*final),
-                  landmarks=model.geometry(*out[1]).landmark_position, margin_N=margin_N,
+                  landmarks=model.geometry(*out[1]).landmark_position, margin_N=margin_N, criterion=criterion,
                   upright_landmarks=model.geometry(*out[0]).landmark_position,
                   bodies=body_model(subject.bodies, subject.landmarks),
                   misread=list(model.lp.layout.landmark_names).index(MISREAD_LANDMARK))
@@ -120,10 +121,11 @@ def through_node_sets(rng, sigma: float, measured: np.ndarray, cov: np.ndarray, 
 
 
 def trial(args):
-    seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode = args
-    if _STATE.get("margin_N") != margin_N:
-        _setup(margin_N)
+    seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode, criterion = args
+    if (_STATE.get("margin_N"), _STATE.get("criterion")) != (margin_N, criterion):
+        _setup(margin_N, criterion)
     s = _STATE
+    begun = time.perf_counter()
     rng = np.random.default_rng(seed)
     measured = s["landmarks"] + rng.normal(0.0, sigma, s["landmarks"].shape)
     measured[s["misread"], 0] += misread
@@ -139,13 +141,15 @@ def trial(args):
     options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
     out = reconcile(s["model"], upright, start, measured, cov, options, **errors)
     st = out.statistics
+    seconds = time.perf_counter() - begun
     if st is None:
-        return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message}
+        return {"converged": False, "steps": len(out.history), "status": out.status, "message": out.message,
+                "seconds": seconds}
     names = np.asarray(s["model"].lp.layout.landmark_names)[out.landmarks]
     return {"converged": True, "steps": len(out.history), "p": st.p_value, "chi2": st.chi2, "dof": st.dof,
             "suspects": list(names[st.suspects]), "groups": st.group_force_N, "se": st.group_se_N,
             "se_sampled": st.group_se_sampled_N, "se_converged": st.se_converged, "names": st.group_names,
-            "bias_estimate": st.group_bias_estimate_N}
+            "bias_estimate": st.group_bias_estimate_N, "closing": out.forces_from_closing_lp, "seconds": seconds}
 
 
 def binomial_interval(k: int, n: int) -> tuple[float, float]:
@@ -170,10 +174,10 @@ def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) ->
     return tuple(float(v) for v in np.nanpercentile(ratio, [2.5, 97.5]))
 
 
-def truth_groups(margin_N: float = 0.0):
+def truth_groups(margin_N: float = 0.0, criterion: str = "linear"):
     """Group forces (N) of the chain's own deformed LP on the truth."""
-    if _STATE.get("margin_N") != margin_N:
-        _setup(margin_N)
+    if (_STATE.get("margin_N"), _STATE.get("criterion")) != (margin_N, criterion):
+        _setup(margin_N, criterion)
     s = _STATE
     result = s["model"].run(*s["model_path"](s["final"]), tables=False)
     forces = result.deformed.strand_force_N
@@ -184,7 +188,7 @@ def truth_groups(margin_N: float = 0.0):
 def report(rows, args, elapsed):
     ok = [r for r in rows if r["converged"]]
     print(f"sigma {args.sigma} mm, misread {args.misread} mm, truth margin {args.margin_N} N, upright "
-          f"{args.upright}, {args.trials} trials, "
+          f"{args.upright}, criterion {getattr(args, 'criterion', 'linear')}, {args.trials} trials, "
           f"{elapsed:.0f} s "
           f"({args.trials / elapsed:.2f} trials/s, {args.workers} workers); converged {len(ok)}; "
           f"median steps {np.median([r['steps'] for r in rows]):.0f}")
@@ -193,6 +197,10 @@ def report(rows, args, elapsed):
         print(f"  not converged ({failed.count(reason)}): {reason}")
     if not ok:
         return
+    if all("closing" in r for r in rows):
+        seconds = np.array([r["seconds"] for r in rows])
+        print(f"forces from the closing LP in {sum(r['closing'] for r in ok)}/{len(ok)} converged trials; "
+              f"seconds per trial: median {np.median(seconds):.2f}, largest {seconds.max():.2f}")
     p = np.array([r["p"] for r in ok])
     chi2 = np.array([r["chi2"] for r in ok])
     dof = np.array([r["dof"] for r in ok])
@@ -208,7 +216,7 @@ def report(rows, args, elapsed):
     print(f"measurement test: trials with a suspect {k_f}/{len(ok)} "
           f"(95 % interval {binomial_interval(k_f, len(ok))[0]:.3f}-{binomial_interval(k_f, len(ok))[1]:.3f}); "
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
-    truth = truth_groups(args.margin_N)
+    truth = truth_groups(args.margin_N, getattr(args, "criterion", "linear"))
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
     sampled = group_column(ok, "se_sampled") if args.se_samples else None
     bias_estimate = group_column(ok, "bias_estimate") if args.se_samples else None
@@ -260,6 +268,8 @@ def main():
                              "noisy-held: the same, its error left out of the metric; registered: both postures "
                              "through the node sets, the final films moved and registered (registered-per-body: the "
                              "registrations' error counted per body, as before)")
+    parser.add_argument("--criterion", choices=("linear", "quadratic"), default="linear",
+                        help="the chain's criterion for the reported forces (the closing LP or QP)")
     parser.add_argument("--report", type=Path, default=None,
                         help="report the trials of an earlier --save (its options are saved with them) without running")
     args = parser.parse_args()
@@ -272,8 +282,8 @@ def main():
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
-        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples, args.upright)
-                for s in seeds]
+        jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples, args.upright,
+                 args.criterion) for s in seeds]
         rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
     if args.save:

@@ -83,13 +83,13 @@ def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0, toleranc
     the feasible postures), and there HiGHS can call this LP infeasible although forces balance the
     posture to 1e-7 N (0.1 mm, through the node sets: 20 to 46 of 100 trials). With ``tolerance`` (N
     or N mm) such an LP is solved once more with slack columns at ``CLOSING_SLACK_WEIGHT`` per N, and
-    that solution is kept if no equation's slack exceeds ``tolerance``. Not for the quadratic
-    criterion: HiGHS's QP with slack columns ran to its time limit (60 s) even at the stored truth.
+    that solution is kept if no equation's slack exceeds ``tolerance``. With the quadratic criterion
+    that QP is solved slack first where HiGHS stalls on it (:func:`solve.lp.highs.solve_criterion_qp`).
     """
     s = model.settings
     posture = {"dead_load_N": s.dead_load_N, "appliances": s.appliances, "known_reactions": eq.known, "tables": True}
     exact = model.lp.solve(eq.geometry, model.options(flexion_fraction, slack=False), **posture)
-    if exact.optimal or tolerance is None or s.criterion == "quadratic":
+    if exact.optimal or tolerance is None:
         return exact
     options = replace(model.options(flexion_fraction, slack=True), slack_weight=CLOSING_SLACK_WEIGHT)
     relaxed = model.lp.solve(eq.geometry, options, **posture)

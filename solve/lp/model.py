@@ -14,7 +14,7 @@ import pandas as pd
 
 from solve.lp.assemble import Geometry, Layout, assemble_matrix, build_layout, load_rhs, strand_geometry
 from solve.lp.criteria import Options, build_program
-from solve.lp.highs import HighsSolver, LinearProgram, Solution
+from solve.lp.highs import HighsSolver, LinearProgram, Solution, solve_criterion_qp
 from solve.lp.loads import DEAD_LOAD_BODIES, Loads, appliance_loads, body_mass_arrays, dead_load_loads, weight_loads
 from solve.lp.result import (
     EquilibriumResult,
@@ -86,7 +86,8 @@ class EquilibriumModel:
         options = options or Options()
         loads = self.loads(geometry, dead_load_N, appliances)
         lp, points, joints = self.program(geometry, options, loads, known_reactions)
-        solution = self.solver.solve(lp)
+        slack_columns = 0 if options.slack_weight is None else 2 * self.layout.n_equilibrium_rows
+        solution = solve_criterion_qp(self.solver, lp, slack_columns)
         iis_rows: tuple[str, ...] = ()
         if iis and solution.status in ("infeasible", "infeasible_or_unbounded"):
             rows, _ = self.solver.iis(lp)

@@ -6,6 +6,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from solve.chain import ChainSettings, CompleteModel
 from solve.consistent import ConsistencyProblem
 from solve.reconcile import reconcile
 from solve.reconcile_result import CLOSING_SLACK_WEIGHT, closing_lp, forces_source
@@ -43,6 +44,27 @@ def test_an_exact_lp_called_infeasible_is_solved_again_with_slack(model, truth_e
     assert relaxed.optimal and np.abs(relaxed.slack).max() <= 1e-6 * scale
     assert np.abs(relaxed.strand_force_N - exact.strand_force_N).max() < 1e-6 * scale   # the criterion's forces
     assert CLOSING_SLACK_WEIGHT >= 1e6
+
+
+def test_the_quadratic_criterion_gets_the_second_try_too(subject, truth_equations, monkeypatch):
+    """Its QP with slack columns stalled HiGHS even at the stored truth (60 s); it is solved slack first
+    (solve.lp.highs.solve_criterion_qp), and the criterion's forces balance the posture."""
+    problem, _, eq, scale = truth_equations
+    quadratic = CompleteModel.from_subject(subject, ChainSettings(criterion="quadratic"))
+    exact_called_infeasible(quadratic, monkeypatch)
+    relaxed = closing_lp(quadratic, eq, tolerance=1e-6 * scale)
+    assert relaxed.optimal and np.abs(relaxed.slack).max() <= 1e-6 * scale
+    assert np.abs(problem.missing_of(eq, relaxed.strand_force_N)).max() <= 1e-6 * scale
+
+
+def test_the_quadratic_criterion_solves_the_slack_qp_of_the_stored_truth(subject, truth_equations):
+    """The chain's deformed QP with slack columns (weight 1000 per N): HiGHS ran to its 60 s limit on it;
+    slack first, it solves."""
+    problem, final, _, _ = truth_equations
+    quadratic = CompleteModel.from_subject(subject, ChainSettings(criterion="quadratic"))
+    result = quadratic.run(*problem.path(*final), tables=False).deformed
+    assert result.status == "optimal"
+    assert np.isfinite(result.strand_force_N).all() and result.strand_force_N.min() >= -1e-9
 
 
 def test_a_second_try_that_needs_slack_beyond_the_tolerance_is_not_kept(model, truth_equations, monkeypatch):
