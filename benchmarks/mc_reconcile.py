@@ -197,7 +197,7 @@ def report(rows, args, elapsed):
         print(f"  not converged ({failed.count(reason)}): {reason}")
     if not ok:
         return
-    if all("closing" in r for r in rows):
+    if all("seconds" in r for r in rows):                 # (not in runs saved before they were)
         seconds = np.array([r["seconds"] for r in rows])
         print(f"forces from the closing LP in {sum(r['closing'] for r in ok)}/{len(ok)} converged trials; "
               f"seconds per trial: median {np.median(seconds):.2f}, largest {seconds.max():.2f}")

@@ -84,7 +84,7 @@ def closing_lp(model: CompleteModel, eq, flexion_fraction: float = 0.0, toleranc
     posture to 1e-7 N (0.1 mm, through the node sets: 20 to 46 of 100 trials). With ``tolerance`` (N
     or N mm) such an LP is solved once more with slack columns at ``CLOSING_SLACK_WEIGHT`` per N, and
     that solution is kept if no equation's slack exceeds ``tolerance``. With the quadratic criterion
-    that QP is solved slack first where HiGHS stalls on it (:func:`solve.lp.highs.solve_criterion_qp`).
+    that QP is solved slack first where HiGHS stalls on it (:func:`solve.lp.criterion_qp.solve_criterion_qp`).
     """
     s = model.settings
     posture = {"dead_load_N": s.dead_load_N, "appliances": s.appliances, "known_reactions": eq.known, "tables": True}

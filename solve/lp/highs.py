@@ -12,7 +12,7 @@ never an exception.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple
 
@@ -412,86 +412,3 @@ def solve(lp: LinearProgram) -> Solution:
 
 
 
-
-QP_ITERATION_CAP = 50_000    # QP iterations before a second try (the closing QPs that solved took at most 12028)
-STALLED = ("iteration_limit", "time_limit")
-SLACK_BUDGET_SLOP = 1e-9     # phase 2 of a slack QP: weighted slack within this of phase 1's (relative)
-
-
-def solve_criterion_qp(solver: HighsSolver, lp: LinearProgram, slack_columns: int = 0) -> Solution:
-    """An LP as it is; a convex QP with a diagonal Hessian first as given, within ``QP_ITERATION_CAP``
-    iterations, and if it stops at that limit or the time limit, once more: in unit-curvature
-    variables, or with ``slack_columns`` (its last columns, cost and no curvature) in two phases.
-
-    HiGHS's active-set QP method works to absolute tolerances. On the criterion's QP (curvature
-    2 / PCSA^2, about 1e-6 to 1e-3 per N^2) at a posture whose balancing forces are nearly unique, as at
-    a reconciled one, it ran to its 60 s time limit in 5 of 22 closing QPs (0.1 mm readings through
-    the node sets; 1e5 QP iterations in 2 s, where the others took 41-12028). In the variables
-    ``z = x sqrt(H_ii)`` (Jacobi scaling, :func:`_unit_curvature`) each of the 5 solved in about
-    0.01 s to a lower objective than HiGHS had reached, one of them to the objective of an independent
-    solve (scipy's trust-constr, 73 s) within 1e-7; on the other 17 the scaled QP gives HiGHS's own
-    optimum (strand forces within 2e-3 N). With the slack columns of thesis 10.5 the QP ran to the time
-    limit even at the stored truth, scaled or not: see :func:`_slack_first`. The QP as given stays
-    first (its results are unchanged where it solves), and a "solve error" is not retried.
-    """
-    if lp.hessian is None:
-        return solver.solve(lp)
-    solution = _capped(solver, lp)
-    if solution.status not in STALLED or sp.triu(lp.hessian, k=1).nnz:
-        return solution
-    again = _slack_first(solver, lp, slack_columns) if slack_columns else _unit_curvature(solver, lp)
-    return again if again.optimal else solution
-
-
-def _capped(solver: HighsSolver, lp: LinearProgram) -> Solution:
-    """``solver.solve(lp)`` within ``QP_ITERATION_CAP`` QP iterations (the solver's own limit restored)."""
-    highs = solver.highs
-    limit = highs.getOptionValue("qp_iteration_limit")[1]
-    highs.setOptionValue("qp_iteration_limit", min(limit, QP_ITERATION_CAP))
-    try:
-        return solver.solve(lp)
-    finally:
-        highs.setOptionValue("qp_iteration_limit", limit)
-
-
-def _unit_curvature(solver: HighsSolver, lp: LinearProgram) -> Solution:
-    """The QP in ``z = x sqrt(H_ii)`` (columns without curvature as they are), mapped back to x."""
-    curvature = lp.hessian.diagonal()
-    scale = np.where(curvature > 0, 1.0 / np.sqrt(np.where(curvature > 0, curvature, 1.0)), 1.0)
-    turn = sp.diags(scale, format="csc")
-    scaled = replace(lp, matrix=lp.matrix @ turn, col_lower=lp.col_lower / scale, col_upper=lp.col_upper / scale,
-                     cost=lp.cost * scale, hessian=sp.diags(curvature * scale ** 2, format="csc"))
-    solution = solver.solve(scaled)
-    if not solution.optimal:
-        return solution
-    return replace(solution, x=solution.x * scale, col_dual=solution.col_dual / scale)
-
-
-def _slack_first(solver: HighsSolver, lp: LinearProgram, slack_columns: int) -> Solution:
-    """The slack QP lexicographically: phase 1, the LP of the slack's cost alone (the least weighted
-    slack, sigma); phase 2, the criterion alone with the weighted slack held to sigma (one more row,
-    the slack columns free within it), by :func:`solve_criterion_qp`.
-
-    Departs from the single weighted objective of thesis 10.5 (slack weight w per N plus the
-    criterion): it is its limit for large w, slack as the last resort. On the stored truth's deformed
-    QP (216 slack columns, w = 1000 per N) HiGHS stopped the weighted form at its time limit with the
-    combined objective 166.2106; the two phases took 2.2 s and reached 166.1929 (criterion 2.008,
-    weighted slack 164.185), and holding the slack at phase 1's values instead gave the same forces
-    to 9e-6 N. Duals are phase 2's.
-    """
-    n = lp.shape[1]
-    slack = np.arange(n) >= n - slack_columns
-    phase_1 = solver.solve(replace(lp, hessian=None, cost=np.where(slack, lp.cost, 0.0)))
-    if not phase_1.optimal:
-        return phase_1
-    budget = phase_1.objective * (1.0 + SLACK_BUDGET_SLOP) + 1e-12
-    row = sp.csc_matrix(np.where(slack, lp.cost, 0.0)[None, :])
-    phase_2 = solve_criterion_qp(solver, replace(lp, matrix=sp.vstack([lp.matrix, row]).tocsc(),
-                                                 row_lower=np.append(lp.row_lower, -INF),
-                                                 row_upper=np.append(lp.row_upper, budget),
-                                                 cost=np.where(slack, 0.0, lp.cost)))
-    if not phase_2.optimal:
-        return phase_2
-    x = phase_2.x
-    return replace(phase_2, objective=float(lp.cost @ x + 0.5 * x @ (lp.hessian @ x)),
-                   row_activity=phase_2.row_activity[:-1], row_dual=phase_2.row_dual[:-1])

@@ -14,7 +14,8 @@ import pandas as pd
 
 from solve.lp.assemble import Geometry, Layout, assemble_matrix, build_layout, load_rhs, strand_geometry
 from solve.lp.criteria import Options, build_program
-from solve.lp.highs import HighsSolver, LinearProgram, Solution, solve_criterion_qp
+from solve.lp.criterion_qp import solve_criterion_qp
+from solve.lp.highs import HighsSolver, LinearProgram, Solution
 from solve.lp.loads import DEAD_LOAD_BODIES, Loads, appliance_loads, body_mass_arrays, dead_load_loads, weight_loads
 from solve.lp.result import (
     EquilibriumResult,

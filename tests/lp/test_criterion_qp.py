@@ -1,21 +1,26 @@
-"""The criterion's QP: a stalled solve retried in unit-curvature variables (solve.lp.highs.solve_criterion_qp)."""
+"""The criterion's QP: a stalled solve retried in unit-curvature variables (solve.lp.criterion_qp)."""
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import solve.lp.highs as highs_module
-from solve.lp.highs import INF, HighsSolver, LinearProgram, Solution, solve_criterion_qp
+import solve.lp.criterion_qp as highs_module
+from solve.lp.criterion_qp import solve_criterion_qp
+from solve.lp.highs import INF, HighsSolver, LinearProgram, Solution
 
 
 def _strand_qp(hessian=None) -> LinearProgram:
     """min sum (F_i / PCSA_i)^2 - 0.01 F_5 s.t. two balance rows, F >= 0: curvatures 2e-6 to 2e-2 per N^2,
-    as on the model (PCSA 10-1000 mm^2); the sixth column, bounded, has no curvature (a reaction part)."""
+    as on the model (PCSA 10-1000 mm^2); F_4 <= 12 N binds; the sixth column, bounded, has no curvature
+    (a reaction part)."""
     pcsa = np.array([10.0, 40.0, 100.0, 300.0, 1000.0])
     matrix = sp.csc_matrix([[1.0, 0.8, 0.5, -0.3, 1.2, 0.0], [0.2, -0.4, 1.0, 0.9, 0.3, 1.0]])
     curvature = np.concatenate([2.0 / pcsa ** 2, [0.0]])
-    return LinearProgram(matrix, [50.0, 20.0], [50.0, 20.0], np.r_[np.zeros(5), -5.0], np.r_[np.full(5, INF), 5.0],
-                         [0, 0, 0, 0, -0.01, 0], hessian if hessian is not None else sp.diags(curvature, format="csc"))
+    lower, upper = np.r_[np.zeros(5), -5.0], np.r_[np.full(3, INF), 12.0, INF, 5.0]
+    hessian = hessian if hessian is not None else sp.diags(curvature, format="csc")
+    return LinearProgram(matrix, [50.0, 20.0], [50.0, 20.0], lower, upper, [0, 0, 0, 0, -0.01, 0], hessian)
 
 
 def _counting(solver):
@@ -82,10 +87,20 @@ def test_a_stalled_slack_qp_is_solved_slack_first(monkeypatch):
     np.testing.assert_allclose(out.x, [10, 0, 0, 0, 0, 0, 2], atol=1e-6)
     assert out.objective == pytest.approx(2000.0 + 0.5 * 0.02 * 100, rel=1e-9)     # slack cost + criterion
     assert out.row_activity.shape == (2,) and out.row_dual.shape == (2,)          # phase 2's budget row dropped
+    # the duals of the weighted program (stationary: c + H x - A'y - mu = 0), as HiGHS gives them solving it
+    direct = HighsSolver().solve(lp)
+    stationarity = lp.cost + lp.hessian @ out.x - lp.matrix.T @ out.row_dual - out.col_dual
+    assert np.abs(stationarity).max() < 1e-5
+    np.testing.assert_allclose(out.row_dual, direct.row_dual, rtol=1e-4)
+    np.testing.assert_allclose(out.col_dual, direct.col_dual, atol=1e-3)
+    named = replace(lp, row_names=("balance.0", "balance.1"))                 # names: one more for the budget row
+    assert solve_criterion_qp(solver, named, slack_columns=4).optimal
+    with pytest.raises(ValueError, match="slack_columns"):
+        solve_criterion_qp(solver, lp, slack_columns=8)
 
 
 @pytest.mark.parametrize("case", ["infeasible", "not diagonal"])
-def test_no_second_try_where_scaling_does_not_help(monkeypatch, case):
+def test_no_second_try_for_an_infeasible_or_coupled_qp(monkeypatch, case):
     lp = _strand_qp()
     if case == "infeasible":                                            # row 0 both = 50 and <= -1
         lp = LinearProgram(sp.vstack([lp.matrix, lp.matrix[0]]).tocsc(), [50.0, 20.0, -INF], [50.0, 20.0, -1.0],
@@ -99,4 +114,13 @@ def test_no_second_try_where_scaling_does_not_help(monkeypatch, case):
     calls = _counting(solver)
     out = solve_criterion_qp(solver, lp)
     assert len(calls) == 1
-    assert out.status == ("infeasible" if case == "infeasible" else "iteration_limit")
+    assert out.status == ("infeasible" if case == "infeasible" else "optimal")    # not diagonal: no cap either
+
+
+@pytest.mark.parametrize("second, expected", [("solve error", "iteration_limit"), ("infeasible", "infeasible")])
+def test_a_failed_second_try_leaves_the_first_outcome_unless_it_proves_infeasibility(monkeypatch, second, expected):
+    lp = _strand_qp()
+    failed = Solution(second, np.nan, np.full(6, np.nan), np.full(2, np.nan), np.full(2, np.nan), np.full(6, np.nan))
+    monkeypatch.setattr(highs_module, "QP_ITERATION_CAP", 1)
+    monkeypatch.setattr(highs_module, "_unit_curvature", lambda solver, program: failed)
+    assert solve_criterion_qp(HighsSolver(), lp).status == expected
