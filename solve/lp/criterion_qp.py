@@ -79,7 +79,8 @@ def _slack_first(solver: HighsSolver, lp: LinearProgram, slack_columns: int) -> 
     Departs from the single weighted objective of thesis 10.5 (weight w per N of slack plus the
     criterion): it is that objective's solution for w large enough, slack as the last resort. The
     duals returned are the combination of the two phases' that is stationary for the weighted
-    objective (phase 2's, plus phase 1's times 1 + the budget row's dual per weight).
+    objective (phase 2's, plus phase 1's times 1 + the budget row's dual per weight; 4e-5 on the stored
+    truth), but phase 1's bound multipliers belong to its own vertex, so their signs are not guaranteed.
 
     HiGHS failed on phase 2 in one form or the other, so the budget row is tried as it is and then
     divided by the largest weight: on the stored truth's deformed QP (w = 1000 per N) only the first
