@@ -409,6 +409,3 @@ def solve_mps(path: str | Path) -> Solution:
 def solve(lp: LinearProgram) -> Solution:
     """Solve ``lp`` once with a fresh solver (no warm start)."""
     return HighsSolver(warm_start=False).solve(lp)
-
-
-

@@ -47,8 +47,8 @@ def test_an_exact_lp_called_infeasible_is_solved_again_with_slack(model, truth_e
 
 
 def test_the_quadratic_criterion_gets_the_second_try_too(subject, truth_equations, monkeypatch):
-    """Its QP with slack columns stalled HiGHS even at the stored truth (60 s); it is solved slack first
-    (solve.lp.criterion_qp.solve_criterion_qp), and the criterion's forces balance the posture."""
+    """The second try applies to the quadratic criterion too (it was skipped: its slack QP could stall
+    HiGHS; it now goes through solve.lp.criterion_qp), and the criterion's forces balance the posture."""
     problem, _, eq, scale = truth_equations
     quadratic = CompleteModel.from_subject(subject, ChainSettings(criterion="quadratic"))
     exact_called_infeasible(quadratic, monkeypatch)
