@@ -124,3 +124,19 @@ def test_a_failed_second_try_leaves_the_first_outcome_unless_it_proves_infeasibi
     monkeypatch.setattr(highs_module, "QP_ITERATION_CAP", 1)
     monkeypatch.setattr(highs_module, "_unit_curvature", lambda solver, program: failed)
     assert solve_criterion_qp(HighsSolver(), lp).status == expected
+
+
+@pytest.mark.parametrize("own", [5, 2147483647])
+def test_the_cap_is_the_smaller_limit_and_is_restored_even_on_an_error(own):
+    solver = HighsSolver()
+    solver.highs.setOptionValue("qp_iteration_limit", own)              # the solver's own: below the cap, above
+    seen = []
+
+    def failing(lp, names=False):
+        seen.append(solver.highs.getOptionValue("qp_iteration_limit")[1])
+        raise ValueError("HiGHS rejected the model")
+    solver.solve = failing
+    with pytest.raises(ValueError, match="rejected"):
+        highs_module._capped(solver, _strand_qp())
+    assert seen == [min(own, highs_module.QP_ITERATION_CAP)]
+    assert solver.highs.getOptionValue("qp_iteration_limit")[1] == own
