@@ -64,12 +64,13 @@ def test_a_qp_that_solves_is_solved_once_as_given():
 
 def _slack_qp() -> LinearProgram:
     """Three strands, two balance rows with the slack pair of thesis 10.5 (weight 1000 per N): F1 + F2 = 10
-    and F2 + F3 = -2 need 2 N of slack, so F = (10, 0, 0) with z- = 2 on the second row."""
+    and F2 + F3 = -2 need 2 N of slack, so F = (10, 0, 0) with z- = 2 on the second row. F1 also has a
+    linear cost (0.5 per N), which phase 1 must leave out: with it, its budget would let F2 take over."""
     strands = sp.csc_matrix([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]])
     matrix = sp.hstack([strands, sp.identity(2), -sp.identity(2)]).tocsc()
     curvature = np.r_[2.0 / np.array([10.0, 100.0, 1000.0]) ** 2, np.zeros(4)]
     return LinearProgram(matrix, [10.0, -2.0], [10.0, -2.0], np.zeros(7), np.full(7, INF),
-                         np.r_[np.zeros(3), np.full(4, 1000.0)], sp.diags(curvature, format="csc"))
+                         np.r_[0.5, 0.0, 0.0, np.full(4, 1000.0)], sp.diags(curvature, format="csc"))
 
 
 def test_a_stalled_slack_qp_is_solved_slack_first(monkeypatch):
@@ -85,7 +86,7 @@ def test_a_stalled_slack_qp_is_solved_slack_first(monkeypatch):
     assert calls == ["optimal", "optimal"]                    # phase 1 (an LP), phase 2
     assert out.optimal
     np.testing.assert_allclose(out.x, [10, 0, 0, 0, 0, 0, 2], atol=1e-6)
-    assert out.objective == pytest.approx(2000.0 + 0.5 * 0.02 * 100, rel=1e-9)     # slack cost + criterion
+    assert out.objective == pytest.approx(2000.0 + 5.0 + 0.5 * 0.02 * 100, rel=1e-9)   # slack + criterion
     assert out.row_activity.shape == (2,) and out.row_dual.shape == (2,)          # phase 2's budget row dropped
     # the duals of the weighted program (stationary: c + H x - A'y - mu = 0), as HiGHS gives them solving it
     direct = HighsSolver().solve(lp)
