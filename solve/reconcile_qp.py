@@ -30,7 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy import linalg
 
-from solve.lp.highs import HighsSolver, LinearProgram
+from solve.lp.highs import HighsSolver, LinearProgram, scaled_columns
 
 LARGEST_CURVATURE = 1e10  # Hessian entries passed to HiGHS at most (its large_matrix_value is 1e15)
 RELATIVE_PROXIMAL = 1e-14  # prox at least this times the largest curvature (condition number at most ~1e14)
@@ -189,11 +189,7 @@ def _solve_scaled(solver: HighsSolver, program: LinearProgram):
     the solution mapped back to dF.  Full Jacobi scaling (unit curvature on every strand) blew up the
     strands no landmark sees (curvature 2 prox) and HiGHS failed on an ordinary step with it."""
     scale = np.minimum(1.0, np.sqrt(SCALED_CURVATURE / np.maximum(program.hessian.diagonal(), 1e-300)))
-    turn = sp.diags(scale, format="csc")
-    scaled = replace(program, matrix=sp.csc_matrix(program.matrix @ turn), col_lower=program.col_lower / scale,
-                     col_upper=program.col_upper / scale, cost=program.cost * scale,
-                     hessian=sp.csc_matrix(turn @ program.hessian @ turn))
-    solution = _solve(solver, scaled, 0.0)
+    solution = _solve(solver, scaled_columns(program, scale), 0.0)
     return _Scaled(solution.status, solution.optimal, solution.x * scale if solution.optimal else None)
 
 

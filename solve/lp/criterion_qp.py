@@ -17,7 +17,7 @@ from dataclasses import replace
 import numpy as np
 import scipy.sparse as sp
 
-from solve.lp.highs import INF, HighsSolver, LinearProgram, Solution
+from solve.lp.highs import INF, HighsSolver, LinearProgram, Solution, scaled_columns
 
 QP_ITERATION_CAP = 50_000     # QP iterations before a second try (the closing QPs that solved took at most 12028)
 STALLED = ("iteration_limit", "time_limit")
@@ -62,10 +62,7 @@ def _unit_curvature(solver: HighsSolver, lp: LinearProgram) -> Solution:
     on the 17 others it gives HiGHS's own optimum (strand forces within 2e-3 N)."""
     curvature = lp.hessian.diagonal()
     scale = np.where(curvature > 0, 1.0 / np.sqrt(np.where(curvature > 0, curvature, 1.0)), 1.0)
-    turn = sp.diags(scale, format="csc")
-    scaled = replace(lp, matrix=lp.matrix @ turn, col_lower=lp.col_lower / scale, col_upper=lp.col_upper / scale,
-                     cost=lp.cost * scale, hessian=sp.diags(curvature * scale ** 2, format="csc"))
-    solution = solver.solve(scaled)
+    solution = solver.solve(scaled_columns(lp, scale))
     if not solution.optimal:
         return solution
     return replace(solution, x=solution.x * scale, col_dual=solution.col_dual / scale)

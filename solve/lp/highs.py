@@ -12,7 +12,7 @@ never an exception.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -111,6 +111,15 @@ class LinearProgram:
     def shape(self) -> tuple[int, int]:
         """(rows, columns)."""
         return self.matrix.shape
+
+
+def scaled_columns(lp: LinearProgram, scale: np.ndarray) -> LinearProgram:
+    """``lp`` in the variables ``z = x / scale`` (scale (n,) > 0): A diag(s), bounds / s, cost * s,
+    diag(s) H diag(s); a solution z maps back as x = s z (and a column dual as mu_z / s)."""
+    turn = sp.diags(scale, format="csc")
+    hessian = None if lp.hessian is None else sp.csc_matrix(turn @ lp.hessian @ turn)
+    return replace(lp, matrix=sp.csc_matrix(lp.matrix @ turn), col_lower=lp.col_lower / scale,
+                   col_upper=lp.col_upper / scale, cost=lp.cost * scale, hessian=hessian)
 
 
 @dataclass(frozen=True)
