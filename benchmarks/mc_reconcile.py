@@ -32,13 +32,14 @@ from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2 as chi2_distribution
-from scipy.stats import kstest
+from scipy.stats import kstest, norm
 
 from geometry.nodes import body_model, build_node_sets, fit_postures, upright_frame_readings
 from geometry.rotations import quaternion_to_matrix, rotvec_to_matrix
 from solve.chain import ChainSettings, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ConsistencyProblem, apply_step
 from solve.reconcile import ReconcileOptions, reconcile
+from solve.reconcile_stats import ACTIVE_FORCE_N
 from solve.wrench_derivative import missing_jacobian
 from spinal.lp_io import read_poses, step_poses
 from spinal.reconciliation import final_error, registered_upright
@@ -149,7 +150,8 @@ def trial(args):
     return {"converged": True, "steps": len(out.history), "p": st.p_value, "chi2": st.chi2, "dof": st.dof,
             "suspects": list(names[st.suspects]), "groups": st.group_force_N, "se": st.group_se_N,
             "se_sampled": st.group_se_sampled_N, "se_converged": st.se_converged, "names": st.group_names,
-            "bias_estimate": st.group_bias_estimate_N, "closing": out.forces_from_closing_lp, "seconds": seconds}
+            "bias_estimate": st.group_bias_estimate_N, "active_sampled": st.group_sampled_active,
+            "closing": out.forces_from_closing_lp, "seconds": seconds}
 
 
 def binomial_interval(k: int, n: int) -> tuple[float, float]:
@@ -172,6 +174,22 @@ def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) ->
     spread = values[pick].std(axis=1, ddof=1)
     ratio = np.nanmean(se[pick], axis=1) / np.where(spread > 0, spread, np.nan)
     return tuple(float(v) for v in np.nanpercentile(ratio, [2.5, 97.5]))
+
+
+def active_line(forces: np.ndarray, active_sampled: np.ndarray) -> str:
+    """How often a group carries force: in the trials, and in their perturbed-data reconciliations.
+
+    For a force that is a hinge max(0, a'x - b) of a Gaussian posture, a fraction q of trials above
+    zero puts the hinge at b = z(1 - q) SDs; the draws, about the measured landmarks, spread sqrt 2
+    wider about the truth, so they are above zero in a fraction 1 - Phi(b / sqrt 2): the one-dimensional
+    prediction printed beside the measured one.
+    """
+    above = float(np.mean(forces > ACTIVE_FORCE_N))
+    if not np.isfinite(active_sampled).any():          # (runs saved before it was recorded)
+        return f"; above zero in {above:.2f} of the trials"
+    predicted = norm.sf(norm.isf(above) / np.sqrt(2.0)) if 0.0 < above < 1.0 else above
+    return (f"; above zero in {above:.2f} of the trials, in {np.nanmean(active_sampled):.2f} of their draws "
+            f"(a hinge: {predicted:.2f})")
 
 
 def truth_groups(margin_N: float = 0.0, criterion: str = "linear"):
@@ -248,6 +266,7 @@ def report(rows, args, elapsed):
                      f"{np.std(groups[:, j] - bias_estimate[:, j], ddof=1):.2f} N, RMS error "
                      f"{np.sqrt(np.mean((groups[:, j] - bias_estimate[:, j] - truth[name]) ** 2)):.2f} N against "
                      f"{np.sqrt(np.mean((groups[:, j] - truth[name]) ** 2)):.2f} N)")
+            line += active_line(groups[:, j], group_column(ok, "active_sampled")[:, j])
         print(line)
 
 

@@ -61,7 +61,7 @@ from solve.reconcile_qp import (
 )
 from solve.reconcile_result import Reconciliation, Step, closing_lp, forces_source
 from solve.reconcile_sampling import measurement_draws, sampled_spread
-from solve.reconcile_stats import Statistics, reconciliation_statistics
+from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
 MERIT_NOISE = 1e-9         # relative change of the merit below which a rejected step is round-off
@@ -550,8 +550,9 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
         return again.statistics.group_force_N if again.statistics is not None else None
 
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
+    active = (spread.forces_N > ACTIVE_FORCE_N).mean(axis=0) if spread.mean_N is not None else None
     return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
-                   se_converged=spread.converged, group_sampled_mean_N=spread.mean_N)
+                   se_converged=spread.converged, group_sampled_mean_N=spread.mean_N, group_sampled_active=active)
 
 
 def moved_poses(poses: tuple, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

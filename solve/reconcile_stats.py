@@ -44,6 +44,9 @@ class Statistics:
     group_se_sampled_N : (G,) SD of the group forces over perturbed-data reconciliations
         (:mod:`solve.reconcile_sampling`), None when not sampled; se_draws, se_converged : its draws
     group_sampled_mean_N : (G,) mean of the group forces over those reconciliations (None when not sampled)
+    group_sampled_active : (G,) fraction of those reconciliations in which the group carries force
+        (total above ``ACTIVE_FORCE_N``); None when not sampled. A fraction well inside (0, 1) marks a
+        group at the F >= 0 bound, whose force the landmarks cannot tell from zero (docs/reconcile.md)
     """
 
     chi2: float
@@ -63,6 +66,7 @@ class Statistics:
     se_draws: int = 0
     se_converged: int = 0
     group_sampled_mean_N: np.ndarray | None = None
+    group_sampled_active: np.ndarray | None = None
 
     @property
     def sampled(self) -> bool:

@@ -82,7 +82,8 @@ def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | 
 
     ``reconciled_se_N`` is the sampled SE where the reconciliation sampled one (``se_samples`` > 0),
     else the linearised; both are also given on their own (NaN where not computed), with the mean over
-    the sampled reconciliations and the bias extrapolated from it (``Statistics.group_bias_estimate_N``).
+    the sampled reconciliations and the bias extrapolated from it (``Statistics.group_bias_estimate_N``),
+    and the fraction of those reconciliations in which the group carries force.
     """
     layout = model.lp.layout
     recon = group_forces(layout, rec.strand_force_N)
@@ -99,7 +100,8 @@ def group_table(model: CompleteModel, rec: Reconciliation, slack: ChainResult | 
                           "reconciled_se_linearised_N": column("group_se_N"),
                           "reconciled_se_sampled_N": column("group_se_sampled_N"),
                           "sampled_mean_N": column("group_sampled_mean_N"),
-                          "bias_estimate_N": column("group_bias_estimate_N")})
+                          "bias_estimate_N": column("group_bias_estimate_N"),
+                          "sampled_active_fraction": column("group_sampled_active")})
     if slack is not None:
         frame["slack_lp_force_N"] = list(group_forces(layout, slack.deformed.strand_force_N).values())
     return frame

@@ -121,6 +121,8 @@ def test_run_with_reconcile_writes_reconciled_beside_deformed(tmp_path, capsys, 
     assert groups.loc["multifidus", "reconciled_se_N"] == groups.loc["multifidus", "reconciled_se_sampled_N"]
     assert groups.loc["multifidus", "reconciled_se_linearised_N"] > 0
     assert np.isfinite(groups.loc["multifidus", ["sampled_mean_N", "bias_estimate_N"]].to_numpy(float)).all()
+    assert groups["sampled_active_fraction"].between(0.0, 1.0).all()
+    assert groups.loc["multifidus", "sampled_active_fraction"] == 1.0
     assert "3 of 3 perturbed-data reconciliations converged" in block["se_method"]
     printed = capsys.readouterr().out
     assert "reconcile: converged" in printed and "chi2" in printed and "3 of 3 perturbed" in printed

@@ -131,6 +131,8 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     assert all(np.array_equal(p, out.positions[-1]) for p in starts)          # from the reconciled posture
     assert np.allclose(st.group_sampled_mean_N, np.mean(drawn, axis=0))
     assert np.allclose(st.group_se_sampled_N, np.std(drawn, axis=0, ddof=1))
+    assert np.array_equal(st.group_sampled_active, np.mean(np.array(drawn) > 1e-7, axis=0))
+    assert np.all(st.group_sampled_active[carrying] == 1.0)
     assert np.allclose(st.group_bias_estimate_N * (np.sqrt(2) - 1), st.group_sampled_mean_N - st.group_force_N)
     again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
     assert np.allclose(again.statistics.group_se_sampled_N, st.group_se_sampled_N, rtol=1e-6, atol=1e-9)
@@ -156,6 +158,7 @@ def test_too_few_converged_draws_fall_back_to_the_linearised_ses(model, noisy_sm
     assert st.se_draws == 3 and st.se_converged == 1 and not st.sampled
     assert np.array_equal(st.group_se_best_N, st.group_se_N) and np.isnan(st.group_se_sampled_N).all()
     assert st.group_sampled_mean_N is None and st.group_bias_estimate_N is None
+    assert st.group_sampled_active is None
     assert "linearised" in st.se_method and "only 1 of 3" in st.se_method
 
 
@@ -164,6 +167,7 @@ def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
     st = reconcile(model, upright, final, noisy, cov).statistics
     assert st.group_se_sampled_N is None and st.se_draws == 0 and "linearised" in st.se_method
     assert st.group_sampled_mean_N is None and st.group_bias_estimate_N is None
+    assert st.group_sampled_active is None
     assert np.array_equal(st.group_se_best_N, st.group_se_N)
     for bad in (-1, 1, 1.5):
         with pytest.raises(ValueError, match="se_samples"):
