@@ -31,7 +31,6 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
-from scipy.stats import chi2 as chi2_distribution
 from scipy.stats import kstest, norm
 
 from geometry.nodes import body_model, build_node_sets, fit_postures, upright_frame_readings
@@ -122,7 +121,7 @@ def through_node_sets(rng, sigma: float, measured: np.ndarray, cov: np.ndarray, 
 
 
 def trial(args):
-    seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode, criterion = args
+    seed, sigma, misread, max_iterations, margin_N, se_samples, upright_mode, criterion, se_draw_scale = args
     if (_STATE.get("margin_N"), _STATE.get("criterion")) != (margin_N, criterion):
         _setup(margin_N, criterion)
     s = _STATE
@@ -139,7 +138,8 @@ def trial(args):
         upright, upright_covariance = fitted_upright(rng, sigma)
         errors = {"upright_covariance": upright_covariance} if upright_mode == "noisy" else {}
     se_seed = int(np.random.SeedSequence([seed, 1]).generate_state(1)[0])   # independent of the trial's noise
-    options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed)
+    options = ReconcileOptions(max_iterations=max_iterations, se_samples=se_samples, se_seed=se_seed,
+                               se_draw_scale=se_draw_scale)
     out = reconcile(s["model"], upright, start, measured, cov, options, **errors)
     st = out.statistics
     seconds = time.perf_counter() - begun
@@ -167,12 +167,23 @@ def group_column(rows, key: str) -> np.ndarray:
     return np.array([np.full(len(r["groups"]), np.nan) if r.get(key) is None else r[key] for r in rows], float)
 
 
-def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) -> tuple[float, float]:
+def sd_interval(values: np.ndarray, resamples: int = 4000) -> tuple[float, float]:
+    """95 % interval of SD(values) with the trials resampled (bootstrap: a group force that is zero in
+    most trials is far from normal, and the chi-square interval of a normal SD would be too narrow)."""
+    pick = np.random.default_rng(1).integers(0, len(values), (resamples, len(values)))
+    return tuple(float(v) for v in np.percentile(values[pick].std(axis=1, ddof=1), [2.5, 97.5]))
+
+
+def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000, paired: bool = True
+                   ) -> tuple[float, float]:
     """95 % interval of mean(SE) / SD(values) with the trials resampled (bootstrap; no normality
-    assumed, so a spread set by a few trials shows as a wide interval)."""
-    pick = np.random.default_rng(0).integers(0, len(values), (resamples, len(values)))
+    assumed, so a spread set by a few trials shows as a wide interval). ``paired``: values and SEs are
+    of the same trials and are resampled together; else each on its own."""
+    rng = np.random.default_rng(0)
+    pick = rng.integers(0, len(values), (resamples, len(values)))
+    own = pick if paired else rng.integers(0, len(se), (resamples, len(se)))
     spread = values[pick].std(axis=1, ddof=1)
-    ratio = np.nanmean(se[pick], axis=1) / np.where(spread > 0, spread, np.nan)
+    ratio = np.nanmean(se[own], axis=1) / np.where(spread > 0, spread, np.nan)
     return tuple(float(v) for v in np.nanpercentile(ratio, [2.5, 97.5]))
 
 
@@ -203,7 +214,7 @@ def truth_groups(margin_N: float = 0.0, criterion: str = "linear"):
     return {g: float(forces[groups == g].sum()) for g in dict.fromkeys(groups)}
 
 
-def report(rows, args, elapsed):
+def report(rows, args, elapsed, spread_rows=None):
     ok = [r for r in rows if r["converged"]]
     print(f"sigma {args.sigma} mm, misread {args.misread} mm, truth margin {args.margin_N} N, upright "
           f"{args.upright}, criterion {getattr(args, 'criterion', 'linear')}, {args.trials} trials, "
@@ -234,30 +245,49 @@ def report(rows, args, elapsed):
     print(f"measurement test: trials with a suspect {k_f}/{len(ok)} "
           f"(95 % interval {binomial_interval(k_f, len(ok))[0]:.3f}-{binomial_interval(k_f, len(ok))[1]:.3f}); "
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
+    for line in group_lines(ok, args, spread_rows):
+        print(line)
+
+
+def group_lines(ok, args, spread_rows=None) -> list[str]:
+    """One line per muscle group: the Monte Carlo mean and SD against the mean SEs of the trials.
+
+    ok : the converged trials; spread_rows : the trials of another run with the same settings (many
+    more trials, without the costly sampled SEs), whose SD is then the one the SEs are compared with
+    """
     truth = truth_groups(args.margin_N, getattr(args, "criterion", "linear"))
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
+    spreads = groups if spread_rows is None else np.array([r["groups"] for r in spread_rows if r["converged"]])
     sampled = group_column(ok, "se_sampled") if args.se_samples else None
     bias_estimate = group_column(ok, "bias_estimate") if args.se_samples else None
+    lines = []
     if sampled is not None:
         used = [r["se_converged"] for r in ok]
-        print(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged")
-    n = len(ok)
+        lines.append(f"sampled SEs: {args.se_samples} draws per trial, {min(used)}-{max(used)} converged, draws "
+                     f"x{args.se_draw_scale:g} the measurements' SD")
+    n = len(spreads)
+    if spread_rows is not None:
+        lines.append(f"MC SD from the {n} converged trials of {args.spread_from}")
+    verdict = {"mean": [], "rms": [], "rare": []}
     for j, name in enumerate(ok[0]["names"]):
-        if groups[:, j].max() <= 1e-6 and truth[name] <= 1e-6:          # a group no trial uses
+        if spreads[:, j].max() <= 1e-6 and truth[name] <= 1e-6:          # a group no trial uses
             continue
-        spread = groups[:, j].std(ddof=1) if n > 1 else np.nan
-        band = np.sqrt((n - 1) / chi2_distribution.ppf([0.975, 0.025], n - 1)) * spread
+        if np.mean(spreads[:, j] > ACTIVE_FORCE_N) < RARE_FRACTION and truth[name] <= ACTIVE_FORCE_N:
+            verdict["rare"].append(name)
+        spread = spreads[:, j].std(ddof=1) if n > 1 else np.nan
+        band = sd_interval(spreads[:, j]) if n > 1 else (np.nan, np.nan)
         mean_se = se[:, j].mean()
         line = (f"  {name:<22} truth {truth[name]:7.1f} N, mean {groups[:, j].mean():7.1f} N "
-                f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:6.2f} N "
-                f"(95 % {band[0]:.2f}-{band[1]:.2f}), mean linearised SE {mean_se:6.2f} N, "
+                f"(bias {groups[:, j].mean() - truth[name]:+6.1f}), MC SD {spread:.3g} N "
+                f"(95 % {band[0]:.3g}-{band[1]:.3g}), mean linearised SE {mean_se:.3g} N, "
                 f"SE / SD {mean_se / spread if spread > 0 else np.nan:.2f}")
         error = np.abs(groups[:, j] - truth[name])
         line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
             mean_sampled, rms_sampled = np.nanmean(sampled[:, j]), np.sqrt(np.nanmean(sampled[:, j] ** 2))
-            lo, hi = ratio_interval(groups[:, j], sampled[:, j])
-            line += (f"; mean sampled SE {mean_sampled:6.2f} N, "
+            lo, hi = ratio_interval(groups[:, j] if spread_rows is None else spreads[:, j], sampled[:, j],
+                                    paired=spread_rows is None)
+            line += (f"; mean sampled SE {mean_sampled:.3g} N, "
                      f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f} "
                      f"(trials resampled: 95 % {lo:.2f}-{hi:.2f}; "
                      f"RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
@@ -266,8 +296,34 @@ def report(rows, args, elapsed):
                      f"{np.std(groups[:, j] - bias_estimate[:, j], ddof=1):.2f} N, RMS error "
                      f"{np.sqrt(np.mean((groups[:, j] - bias_estimate[:, j] - truth[name]) ** 2)):.2f} N against "
                      f"{np.sqrt(np.mean((groups[:, j] - truth[name]) ** 2)):.2f} N)")
-            line += active_line(groups[:, j], group_column(ok, "active_sampled")[:, j])
-        print(line)
+            line += active_line(spreads[:, j], group_column(ok, "active_sampled")[:, j])
+            if name not in verdict["rare"]:
+                verdict["mean"].append(abs(mean_sampled / spread - 1.0) <= 0.25)
+                verdict["rms"].append(abs(rms_sampled / spread - 1.0) <= 0.25)
+        lines.append(line)
+    if sampled is not None:
+        lines.append(f"sampled SE within 25 % of the MC SD: mean SE in {sum(verdict['mean'])}/{len(verdict['mean'])} "
+                     f"groups, model SE (RMS: Morris et al. 2019) in {sum(verdict['rms'])}/{len(verdict['rms'])}; "
+                     f"not compared (above zero in fewer than {RARE_FRACTION:.0%} of the trials): "
+                     f"{', '.join(verdict['rare']) or 'none'}")
+    return lines
+
+
+RARE_FRACTION = 0.01      # a group the truth leaves at zero and fewer trials than this use has no spread to compare
+KEPT_OPTIONS = ("report", "save", "spread_from")       # a report's own, not taken from the saved run
+SAME_SETTINGS = ("sigma", "upright", "misread", "margin_N", "criterion")
+
+
+def spread_trials(path: Path, args) -> list[dict]:
+    """The trials of the saved run ``path``, checked to have the reported run's settings."""
+    saved = json.loads(path.read_text())
+    if not isinstance(saved, dict) or "options" not in saved:
+        raise SystemExit(f"{path}: expected a run saved with its options, found an older list of trials")
+    for key in SAME_SETTINGS:
+        theirs, ours = saved["options"].get(key, "linear" if key == "criterion" else None), getattr(args, key)
+        if theirs != ours:
+            raise SystemExit(f"{path}: options.{key}: expected {ours!r} (the reported run's), found {theirs!r}")
+    return saved["trials"]
 
 
 def main():
@@ -282,6 +338,8 @@ def main():
     parser.add_argument("--save", type=Path, default=None, help="write every trial's numbers to this JSON file")
     parser.add_argument("--se-samples", dest="se_samples", type=int, default=0,
                         help="perturbed-data reconciliations per trial for the sampled SEs (0: linearised only)")
+    parser.add_argument("--se-draw-scale", dest="se_draw_scale", type=float, default=ReconcileOptions().se_draw_scale,
+                        help="the sampled SEs' draws multiplied by this, their SD divided by it")
     parser.add_argument("--upright", choices=UPRIGHT_MODES, default="exact",
                         help="exact: the truth's upright; noisy: fitted to noisy landmarks, its error in the metric; "
                              "noisy-held: the same, its error left out of the metric; registered: both postures "
@@ -291,18 +349,23 @@ def main():
                         help="the chain's criterion for the reported forces (the closing LP or QP)")
     parser.add_argument("--report", type=Path, default=None,
                         help="report the trials of an earlier --save (its options are saved with them) without running")
+    parser.add_argument("--spread-from", dest="spread_from", type=Path, default=None,
+                        help="with --report: the Monte Carlo SD from the trials of another --save with the same "
+                             "sigma, upright, misread, margin and criterion (e.g. 1000 trials without --se-samples)")
     args = parser.parse_args()
     if args.report:
         saved = json.loads(args.report.read_text())
         if isinstance(saved, dict):                        # a list: saved before the options were
-            vars(args).update({k: v for k, v in saved["options"].items() if k not in ("report", "save")})
-        report(saved["trials"] if isinstance(saved, dict) else saved, args, float("nan"))
+            vars(args).update({"se_draw_scale": 1.0}              # (saved before the draws were scaled)
+                              | {k: v for k, v in saved["options"].items() if k not in KEPT_OPTIONS})
+        spread_rows = spread_trials(args.spread_from, args) if args.spread_from else None
+        report(saved["trials"] if isinstance(saved, dict) else saved, args, float("nan"), spread_rows)
         return
     seeds = np.random.SeedSequence(20261215).generate_state(args.trials)
     start = time.perf_counter()
     with ProcessPoolExecutor(args.workers) as pool:
         jobs = [(int(s), args.sigma, args.misread, args.max_iterations, args.margin_N, args.se_samples, args.upright,
-                 args.criterion) for s in seeds]
+                 args.criterion, args.se_draw_scale) for s in seeds]
         rows = list(pool.map(trial, jobs))
     report(rows, args, time.perf_counter() - start)
     if args.save:

@@ -39,7 +39,6 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from geometry.rotations import rotvec_to_matrix
 from solve.chain import ChainResult, CompleteModel
 from solve.consistent import ROTATION_ARM_MM, ROW_SCALE, ConsistencyProblem, apply_step, landmark_map, moving_landmarks
 from solve.reconcile_bars import PinnedBars, alternating_bars, nearest_kink, pin, pinned_rows
@@ -60,7 +59,7 @@ from solve.reconcile_qp import (
     step_solver,
 )
 from solve.reconcile_result import Reconciliation, Step, closing_lp, forces_source
-from solve.reconcile_sampling import measurement_draws, sampled_spread
+from solve.reconcile_sampling import moved_poses, reconciliation_draws, sampled_spread
 from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -96,7 +95,8 @@ class ReconcileOptions:
         evaluation per pose component: the baseline of benchmarks/bench_reconcile.py)
     gross_error_sd : a landmark component whose normalised adjustment exceeds this is suspect
     se_samples : perturbed-data reconciliations for the group forces' SEs (0: the linearised SEs
-        only; :mod:`solve.reconcile_sampling`); se_seed : their random seed
+        only; :mod:`solve.reconcile_sampling`); se_seed : their random seed; se_draw_scale : their draws
+        are this multiple of the measurements' SD, their spread divided by it (docs/reconcile.md)
     """
 
     n_steps: int = 1
@@ -112,6 +112,7 @@ class ReconcileOptions:
     derivative: str = "semi_analytic"
     se_samples: int = 0
     se_seed: int = 0
+    se_draw_scale: float = 1.0
 
     def __post_init__(self):
         if self.derivative not in DERIVATIVES:
@@ -122,7 +123,7 @@ class ReconcileOptions:
             raise ValueError(f"max_iterations: expected a whole number >= 1, found {self.max_iterations!r}")
         if int(self.se_samples) != self.se_samples or self.se_samples < 0 or self.se_samples == 1:
             raise ValueError(f"se_samples: expected 0 or a whole number >= 2, found {self.se_samples!r}")
-        for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd"):
+        for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd", "se_draw_scale"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
         if not self.effort_weight >= 0:
@@ -532,17 +533,9 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
     errors = errors or {}
     single = replace(options, se_samples=0)
     start = (rec.positions[-1], rec.rotations[-1])
-    rng = np.random.default_rng(options.se_seed)
-    draws = measurement_draws(covariance, options.se_samples, rng)
-    n_draws, n_b = len(draws), len(upright[0])
-    own = errors.get("upright_covariance")
-    xi = measurement_draws(own, n_draws, rng) if own is not None else np.zeros((n_draws, n_b, 6))
-    for name, target in (("upright_registration", xi), ("final_registration", draws)):
-        shared = errors.get(name)
-        if shared is not None:       # one common draw per reconciliation, after the items' own
-            common = measurement_draws(shared.covariance[None], n_draws, rng)[:, 0]
-            target += np.einsum("nkm,bm->bnk", shared.jacobian, common)
-    moved = own is not None or errors.get("upright_registration") is not None
+    draws, xi = reconciliation_draws(np.random.default_rng(options.se_seed), options.se_samples, covariance,
+                                     len(upright[0]), errors, options.se_draw_scale)
+    moved = errors.get("upright_covariance") is not None or errors.get("upright_registration") is not None
     uprights = [moved_poses(upright, x) if moved else upright for x in xi]
 
     def group_forces_of(landmarks, k):
@@ -551,15 +544,9 @@ def _sampled_statistics(model: CompleteModel, upright: tuple, rec: Reconciliatio
 
     spread = sampled_spread(group_forces_of, measured, draws, len(rec.statistics.group_names), progress)
     active = (spread.forces_N > ACTIVE_FORCE_N).mean(axis=0) if spread.mean_N is not None else None
-    return replace(rec.statistics, group_se_sampled_N=spread.se_N, se_draws=spread.draws,
-                   se_converged=spread.converged, group_sampled_mean_N=spread.mean_N, group_sampled_active=active)
-
-
-def moved_poses(poses: tuple, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Poses (positions (B, 3) mm, rotations (B, 3, 3)) moved by tangent errors xi (B, 6): t + dt,
-    exp([dtheta]x) R (world frame, geometry.pose)."""
-    positions, rotations = poses
-    return np.asarray(positions) + xi[:, :3], rotvec_to_matrix(xi[:, 3:]) @ np.asarray(rotations)
+    return replace(rec.statistics, group_se_sampled_N=spread.se_N / options.se_draw_scale, se_draws=spread.draws,
+                   se_converged=spread.converged, group_sampled_mean_N=spread.mean_N, group_sampled_active=active,
+                   se_draw_scale=options.se_draw_scale)
 
 
 def _finish(fit: _Fit, positions, rotations, forces, status, message, scale, history, pinned) -> Reconciliation:

@@ -24,6 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from geometry.rotations import rotvec_to_matrix
+
 MIN_SAMPLES = 2          # converged draws needed for an SD
 
 
@@ -68,6 +70,39 @@ def measurement_draws(covariance: np.ndarray, samples: int, rng: np.random.Gener
     root = vectors * np.sqrt(np.maximum(values, 0.0))[:, None, :]        # root @ root' = covariance
     unit = rng.standard_normal((int(samples),) + covariance.shape[:2])
     return np.einsum("nij,bnj->bni", root, unit)
+
+
+def reconciliation_draws(rng: np.random.Generator, samples: int, covariance: np.ndarray, n_bodies: int,
+                         errors: dict, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """The draws of the perturbed-data reconciliations: the landmarks' and the upright poses' own.
+
+    rng : seeded generator; samples : B; covariance : (N, 3, 3) mm^2, the landmarks'
+    n_bodies : upright poses; errors : the upright's keywords of ``solve.reconcile.reconcile``
+        (``upright_covariance`` (n_bodies, 6, 6); ``upright_registration`` / ``final_registration``, each
+        with ``covariance`` (6, 6) and ``jacobian`` (n, k, 6): their common error, drawn once per
+        reconciliation for all its poses or landmarks, after the items' own draws)
+    scale : every draw multiplied by it (SDs of the result are divided by it: docs/reconcile.md)
+
+    Returns
+    -------
+    draws : (B, N, 3) mm; xi : (B, n_bodies, 6) tangent errors of the upright poses (zero without them)
+    """
+    draws = measurement_draws(covariance, samples, rng)
+    own = errors.get("upright_covariance")
+    xi = measurement_draws(own, samples, rng) if own is not None else np.zeros((samples, n_bodies, 6))
+    for name, target in (("upright_registration", xi), ("final_registration", draws)):
+        shared = errors.get(name)
+        if shared is not None:
+            common = measurement_draws(shared.covariance[None], samples, rng)[:, 0]
+            target += np.einsum("nkm,bm->bnk", shared.jacobian, common)
+    return draws * scale, xi * scale
+
+
+def moved_poses(poses: tuple, xi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses (positions (B, 3) mm, rotations (B, 3, 3)) moved by tangent errors xi (B, 6): t + dt,
+    exp([dtheta]x) R (world frame, geometry.pose)."""
+    positions, rotations = poses
+    return np.asarray(positions) + xi[:, :3], rotvec_to_matrix(xi[:, 3:]) @ np.asarray(rotations)
 
 
 def sampled_spread(group_forces_of: Callable[[np.ndarray, int], np.ndarray | None], measured: np.ndarray,

@@ -47,6 +47,7 @@ class Statistics:
     group_sampled_active : (G,) fraction of those reconciliations in which the group carries force
         (total above ``ACTIVE_FORCE_N``); None when not sampled. A fraction well inside (0, 1) marks a
         group at the F >= 0 bound, whose force the landmarks cannot tell from zero (docs/reconcile.md)
+    se_draw_scale : the draws' multiple of the measurements' SD (the sampled SEs are their SD over it)
     """
 
     chi2: float
@@ -67,6 +68,7 @@ class Statistics:
     se_converged: int = 0
     group_sampled_mean_N: np.ndarray | None = None
     group_sampled_active: np.ndarray | None = None
+    se_draw_scale: float = 1.0
 
     @property
     def sampled(self) -> bool:
@@ -80,13 +82,14 @@ class Statistics:
 
     @property
     def group_bias_estimate_N(self) -> np.ndarray | None:
-        """(G,) the estimate's bias, extrapolated from the draws: they carry twice the measurements'
-        variance, so for a bias in proportion to sigma it is (mean of the draws - estimate) / (sqrt 2 - 1)
+        """(G,) the estimate's bias, extrapolated from the draws: about the truth they carry 1 + s^2 times
+        the measurements' variance (s = ``se_draw_scale``), so for a bias in proportion to sigma it is
+        (mean of the draws - estimate) / (sqrt(1 + s^2) - 1)
         (simulation-extrapolation, Cook & Stefanski 1994; measured against the Monte Carlo in
         docs/reconcile.md). Not subtracted from anything."""
         if not self.sampled:
             return None
-        return (self.group_sampled_mean_N - self.group_force_N) / (np.sqrt(2.0) - 1.0)
+        return (self.group_sampled_mean_N - self.group_force_N) / (np.sqrt(1.0 + self.se_draw_scale ** 2) - 1.0)
 
     @property
     def se_method(self) -> str:

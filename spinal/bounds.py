@@ -38,6 +38,7 @@ MAX_INCREMENTS = 1000          # structural --increments
 MAX_CHUNK = 100_000            # trials per chunk
 MAX_ITERATIONS = 100_000       # SQP steps of one reconciliation (a converging one takes a few to tens)
 MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations for the group-force SEs (about 0.4-1 s each)
+MAX_SE_DRAW_SCALE = 10.0        # their draws' multiple of the measurements' SD
 MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 

@@ -73,6 +73,7 @@ class ReconcileConfig:
     tol: float = 1e-8                           # largest missing wrench at the end, of the largest load
     se_samples: int = 20                        # perturbed-data reconciliations for the group-force SEs (0: linearised)
     se_seed: int = 0                            # their random seed
+    se_draw_scale: float = 1.0                  # their draws' multiple of the measurements' SD (SD divided by it)
 
 
 @dataclass(frozen=True)
@@ -93,14 +94,14 @@ PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), (
              ("stereo", "scans"), ("loads", "appliances")}
 POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight"), ("reconcile", "gross_error_sd"),
             ("reconcile", "max_iterations"), ("reconcile", "bar_rounds"), ("reconcile", "tol"),
-            ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
+            ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed"), ("reconcile", "se_draw_scale")}
 NON_NEGATIVE = {("loads", "dead_load_N"), ("reconcile", "se_samples"), ("reconcile", "se_seed")}
 MAX_STEPS = bounds.MAX_STEPS
 # largest plausible value of a number key (docs/reliability.md)
 MAXIMUM = {("geometry", "steps"): MAX_STEPS, ("loads", "dead_load_N"): bounds.FORCE_N,
            ("lp", "reaction_weight"): bounds.OBJECTIVE_WEIGHT, ("lp", "moment_weight_upright"): bounds.OBJECTIVE_WEIGHT,
            ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT,
-           ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES}
+           ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES, ("reconcile", "se_draw_scale"): bounds.MAX_SE_DRAW_SCALE}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 

@@ -354,6 +354,6 @@ def reconcile_options(section, gross_error_sd=None, max_iterations=None, se_samp
     section = ReconcileConfig() if section is None else section
     values = {"gross_error_sd": section.gross_error_sd, "max_iterations": section.max_iterations,
               "bar_rounds": section.bar_rounds, "tol": section.tol, "se_samples": section.se_samples,
-              "se_seed": section.se_seed}
+              "se_seed": section.se_seed, "se_draw_scale": section.se_draw_scale}
     given = {"gross_error_sd": gross_error_sd, "max_iterations": max_iterations, "se_samples": se_samples}
     return ReconcileOptions(**values | {k: v for k, v in given.items() if v is not None})

@@ -126,7 +126,7 @@ def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypa
 
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
     monkeypatch.setattr(reconcile_module, "reconcile", inner)
-    options = ReconcileOptions(se_samples=2, se_seed=5)
+    options = ReconcileOptions(se_samples=2, se_seed=5, se_draw_scale=2.0)
     held = real_reconcile(model, new_upright, final, exact, cov, options)
     shared = real_reconcile(model, new_upright, final, exact, cov, options, upright_covariance=pose_cov)
     assert held.converged and shared.converged
@@ -139,8 +139,9 @@ def test_upright_share_changes_the_metric_and_the_draws(model, subject, monkeypa
     assert np.all(shared.statistics.adjustment_sd_mm ** 2 <= np.diagonal(shared.covariance, axis1=1, axis2=2) + 1e-15)
     assert np.any(shared.statistics.adjustment_sd_mm ** 2 > np.diagonal(cov[shared.landmarks], axis1=1, axis2=2))
     rng = np.random.default_rng(5)
-    assert np.array_equal(seen[1], measurement_draws(cov, 2, rng))          # the landmarks' own draws first
-    xi_drawn = measurement_draws(pose_cov, 2, rng)[1]
+    scale = options.se_draw_scale                                         # every draw, x 2 here
+    assert np.allclose(seen[1], scale * measurement_draws(cov, 2, rng), rtol=0, atol=1e-15)   # the landmarks' first
+    xi_drawn = scale * measurement_draws(pose_cov, 2, rng)[1]
     assert len(uprights) == 2 and np.array_equal(seen[0], seen[1])        # one draw recorded per run
     assert np.array_equal(uprights[0][0], new_upright[0])                 # held: the upright as given
     assert np.allclose(uprights[-1][0], new_upright[0] + xi_drawn[:, :3], rtol=0, atol=1e-12)

@@ -148,6 +148,12 @@ def test_config_section_is_validated(tmp_path):
         (tmp_path / "bad3.toml").write_text(text + f"\n[reconcile]\nse_samples = {value}\n")
         with pytest.raises(InputError, match=f"reconcile.se_samples.*{problem}|{problem}.*reconcile.se_samples"):
             load_config(tmp_path / "bad3.toml")
+    assert config.reconcile.se_draw_scale == 1.0
+    for value, problem in (("0.0", "out of range"), ("-2.0", "out of range"), ("11.0", "out of range"),
+                           ('"2"', "wrong type")):
+        (tmp_path / "bad4.toml").write_text(text + f"\n[reconcile]\nse_draw_scale = {value}\n")
+        with pytest.raises(InputError, match=f"reconcile.se_draw_scale.*{problem}|{problem}.*reconcile.se_draw_scale"):
+            load_config(tmp_path / "bad4.toml")
 
 
 def moved_rigidly(frame: pd.DataFrame, posture: str, degrees=(1.0, 0.5, -0.7), shift_mm=(3.0, -2.0, 4.0)

@@ -153,7 +153,9 @@ def test_draws_share_one_registration_error(model, small, monkeypatch, own_uprig
 
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
     monkeypatch.setattr(reconcile_module, "reconcile", inner)
-    out = real_reconcile(model, upright, final, exact, cov, ReconcileOptions(se_samples=2, se_seed=9),
+    scale = 2.0                                                        # every draw, own and common, x 2
+    options = ReconcileOptions(se_samples=2, se_seed=9, se_draw_scale=scale)
+    out = real_reconcile(model, upright, final, exact, cov, options,
                          upright_covariance=pose_cov if own_upright else None, upright_registration=upright_reg,
                          final_registration=final_reg)
     assert out.converged
@@ -162,9 +164,9 @@ def test_draws_share_one_registration_error(model, small, monkeypatch, own_uprig
     xi = measurement_draws(pose_cov, 2, rng) if own_upright else np.zeros((2, n_b, 6))
     delta_u = measurement_draws(upright_reg.covariance[None], 2, rng)[:, 0]
     delta_f = measurement_draws(final_reg.covariance[None], 2, rng)[:, 0]
-    expected = own + np.einsum("nkm,bm->bnk", final_reg.jacobian, delta_f)
+    expected = scale * (own + np.einsum("nkm,bm->bnk", final_reg.jacobian, delta_f))
     assert np.allclose(seen[0], expected, rtol=0, atol=1e-12) and np.abs(delta_f).max() > 0
-    moved = xi[1] + np.einsum("nkm,m->nk", upright_reg.jacobian, delta_u[1])
+    moved = scale * (xi[1] + np.einsum("nkm,m->nk", upright_reg.jacobian, delta_u[1]))
     want = moved_poses(upright, moved)
     assert np.allclose(uprights[0][0], want[0], rtol=0, atol=1e-12)
     assert np.allclose(uprights[0][1], want[1], rtol=0, atol=1e-12)

@@ -90,6 +90,34 @@ def test_sampled_se_matches_the_spread_of_a_projection_onto_a_cone():
     assert around_fitted / estimate.std(ddof=1) > 1.1
 
 
+def test_scaled_draws_calibrate_the_variance_of_a_force_active_in_a_thin_wedge():
+    """A group force active only in a thin cone of postures about the truth (here a 30 degree wedge,
+    active in about 8 % of data sets, as iliocostalis thoracis at small sigma). The draws about the
+    measured data carry 1 + s^2 times the noise about the truth; for a cone the sampled variance
+    (over s^2) then exceeds the spread's by (1 - rho) / s^2, rho in [0, 1], so the model SE (root
+    mean square over the data sets) overstates by up to sqrt 2 at s = 1 and by at most
+    sqrt(1 + 1/4) = 1.118 at s = 2 (``se_draw_scale``; docs/reconcile.md, Group-force SEs)."""
+    rng = np.random.default_rng(4)
+    half = np.radians(15.0)
+    edges = np.array([[np.sin(half), np.cos(half)], [np.sin(half), -np.cos(half)]])
+
+    def force(y, k=0):                               # y: (1, 3), the wedge in its first two components
+        return np.array([max(0.0, (edges @ y[0, :2]).min())])
+
+    cov = isotropic(1, 1.0)
+    data = rng.standard_normal((1500, 1, 3))
+    many = rng.standard_normal((200000, 2))                            # the spread itself, to 0.5 %
+    spread = np.maximum(0.0, (many @ edges.T).min(axis=1)).std(ddof=1)
+    model_se = {}
+    for scale in (1.0, 2.0):
+        variances = [sampled_spread(force, y, scale * measurement_draws(cov, 20, rng), 1).se_N[0] ** 2 / scale ** 2
+                     for y in data]
+        model_se[scale] = np.sqrt(np.mean(variances)) / spread
+    assert np.mean([force(y)[0] > 0 for y in data]) < 0.12
+    assert model_se[1.0] > 1.25                                         # unscaled: outside 25 %
+    assert 0.95 < model_se[2.0] < 1.2                                   # 1.118 at most, up to the 1500 sets
+
+
 @pytest.fixture(scope="module")
 def noisy_small(model, subject):
     upright = truth_poses(subject, "consistent_small", 0)
@@ -106,7 +134,7 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     real_spread, real_reconcile = reconcile_module.sampled_spread, reconcile_module.reconcile
 
     def spy(group_forces_of, measured, draws, n_groups, progress=None):
-        seen.update(measured=measured.copy(), draws=draws.shape)
+        seen.update(measured=measured.copy(), draws=draws.shape, drawn=draws.copy())
         return real_spread(group_forces_of, measured, draws, n_groups, progress)
 
     def inner(model, upright, start, landmarks, covariance, options, progress=None, **keywords):
@@ -119,7 +147,8 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     monkeypatch.setattr(reconcile_module, "sampled_spread", spy)
     monkeypatch.setattr(reconcile_module, "reconcile", inner)
     ticks = []
-    out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7),
+    scale = 2.0                                                         # the draws' multiple of the noise
+    out = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7, se_draw_scale=scale),
                     progress=lambda done, total: ticks.append((done, total)))
     st = out.statistics
     assert ticks == [(1, 3), (2, 3), (3, 3)]
@@ -130,13 +159,16 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     assert np.array_equal(st.group_se_best_N, st.group_se_sampled_N)
     assert all(np.array_equal(p, out.positions[-1]) for p in starts)          # from the reconciled posture
     assert np.allclose(st.group_sampled_mean_N, np.mean(drawn, axis=0))
-    assert np.allclose(st.group_se_sampled_N, np.std(drawn, axis=0, ddof=1))
+    assert st.se_draw_scale == scale
+    assert np.allclose(seen["drawn"], scale * measurement_draws(cov, 3, np.random.default_rng(7)))
+    assert np.allclose(st.group_se_sampled_N, np.std(drawn, axis=0, ddof=1) / scale)
     assert np.array_equal(st.group_sampled_active, np.mean(np.array(drawn) > 1e-7, axis=0))
     assert np.all(st.group_sampled_active[carrying] == 1.0)
-    assert np.allclose(st.group_bias_estimate_N * (np.sqrt(2) - 1), st.group_sampled_mean_N - st.group_force_N)
-    again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7))
+    assert np.allclose(st.group_bias_estimate_N * (np.sqrt(1 + scale ** 2) - 1),
+                       st.group_sampled_mean_N - st.group_force_N)
+    again = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=7, se_draw_scale=scale))
     assert np.allclose(again.statistics.group_se_sampled_N, st.group_se_sampled_N, rtol=1e-6, atol=1e-9)
-    other = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=8))
+    other = reconcile(model, upright, final, noisy, cov, ReconcileOptions(se_samples=3, se_seed=8, se_draw_scale=scale))
     assert not np.allclose(other.statistics.group_se_sampled_N[carrying], st.group_se_sampled_N[carrying])
 
 
@@ -172,3 +204,6 @@ def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
     for bad in (-1, 1, 1.5):
         with pytest.raises(ValueError, match="se_samples"):
             ReconcileOptions(se_samples=bad)
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="se_draw_scale"):
+            ReconcileOptions(se_draw_scale=bad)

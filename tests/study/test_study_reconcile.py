@@ -68,8 +68,9 @@ def test_the_se_sampling_keys_are_not_part_of_the_study_identity():
     from spinal.study.spec import reconcile_identity
 
     assert reconcile_identity(ReconcileOptions()).decode() == repr(ReconcileOptions()).replace(
-        ", se_samples=0, se_seed=0", "") + ", upright=effective"
-    assert reconcile_identity(ReconcileOptions(se_samples=20, se_seed=3)) == reconcile_identity(ReconcileOptions())
+        ", se_samples=0, se_seed=0, se_draw_scale=1.0", "") + ", upright=effective"
+    assert reconcile_identity(ReconcileOptions(se_samples=20, se_seed=3, se_draw_scale=2.0)) == reconcile_identity(
+        ReconcileOptions())
     assert reconcile_identity(ReconcileOptions(max_iterations=7)) != reconcile_identity(ReconcileOptions())
 
 
