@@ -12,14 +12,19 @@ the same with each upright pose covariance carrying its own copy of its registra
 final's left out, as before).  Prints the fraction of
 converged trials, of p < 0.05 (global test), of trials with a suspect landmark (and whether it is
 the misread one), and for every muscle group the mean posterior SE (linearised, and with
-``--se-samples`` sampled: solve.reconcile_sampling) against the Monte Carlo SD of the reconciled
-group force (ratio).
+``--se-samples`` sampled: solve.reconcile_sampling) and the model SE (root mean square of the
+sampled SEs) against the Monte Carlo SD of the reconciled group force (ratios), with the fraction of
+trials and of draws in which each group carries force (docs/reconcile.md, "The spread from 1000
+trials").
 
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 20 --misread 2 --workers 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.01 --trials 100 --margin-N 0.1   # a truth inside
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --se-samples 20 --save mc.json  # sampled SEs
     .venv/bin/python -m benchmarks.mc_reconcile --report mc.json  # again, from the saved trials
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 1000 --save big.json   # a spread to compare with
+    .venv/bin/python -m benchmarks.mc_reconcile --report mc.json --spread-from big.json    # SEs against its SD
+    .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.001 --trials 100 --se-samples 20 --se-draw-scale 2
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --upright noisy   # films of both postures
     .venv/bin/python -m benchmarks.mc_reconcile --sigma 0.1 --trials 100 --upright registered --criterion quadratic
 """
