@@ -32,6 +32,7 @@ trials").
 import argparse
 import json
 import time
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -179,31 +180,38 @@ def sd_interval(values: np.ndarray, resamples: int = 4000) -> tuple[float, float
     return tuple(float(v) for v in np.percentile(values[pick].std(axis=1, ddof=1), [2.5, 97.5]))
 
 
-def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000, paired: bool = True
-                   ) -> tuple[float, float]:
-    """95 % interval of mean(SE) / SD(values) with the trials resampled (bootstrap; no normality
-    assumed, so a spread set by a few trials shows as a wide interval). ``paired``: values and SEs are
-    of the same trials and are resampled together; else each on its own."""
-    rng = np.random.default_rng(0)
-    pick = rng.integers(0, len(values), (resamples, len(values)))
-    own = pick if paired else rng.integers(0, len(se), (resamples, len(se)))
+def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) -> tuple[tuple, tuple]:
+    """95 % intervals of mean(SE) / SD(values) and of the model SE sqrt(mean(SE^2)) / SD(values), the
+    trials resampled (bootstrap; no normality assumed, so a spread set by a few trials shows as a wide
+    interval). ``se`` belongs to the first len(se) trials of ``values`` (the same run, or a larger run
+    with the same seeds): a resampled trial among those brings its SE along, the others none.
+
+    values : (M,) the trials' group forces, N; se : (N,), N <= M, the SEs of the first N of them
+    """
+    pick = np.random.default_rng(0).integers(0, len(values), (resamples, len(values)))
     spread = values[pick].std(axis=1, ddof=1)
-    ratio = np.nanmean(se[own], axis=1) / np.where(spread > 0, spread, np.nan)
-    return tuple(float(v) for v in np.nanpercentile(ratio, [2.5, 97.5]))
+    spread = np.where(spread > 0, spread, np.nan)
+    drawn = np.where(pick < len(se), se[np.minimum(pick, len(se) - 1)], np.nan)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)             # a resample without an SE trial
+        ratios = (np.nanmean(drawn, axis=1) / spread, np.sqrt(np.nanmean(drawn ** 2, axis=1)) / spread)
+        return tuple(tuple(float(v) for v in np.nanpercentile(r, [2.5, 97.5])) for r in ratios)
 
 
-def active_line(forces: np.ndarray, active_sampled: np.ndarray) -> str:
+def active_line(forces: np.ndarray, active_sampled: np.ndarray, draw_scale: float = 1.0) -> str:
     """How often a group carries force: in the trials, and in their perturbed-data reconciliations.
 
     For a force that is a hinge max(0, a'x - b) of a Gaussian posture, a fraction q of trials above
-    zero puts the hinge at b = z(1 - q) SDs; the draws, about the measured landmarks, spread sqrt 2
-    wider about the truth, so they are above zero in a fraction 1 - Phi(b / sqrt 2): the one-dimensional
-    prediction printed beside the measured one.
+    zero puts the hinge at b = z(1 - q) SDs; the draws, about the measured landmarks, spread
+    sqrt(1 + s^2) times wider about the truth (s = ``draw_scale``), so they are above zero in a
+    fraction 1 - Phi(b / sqrt(1 + s^2)): the one-dimensional prediction printed beside the measured
+    one. A cone with its apex at the truth instead gives the draws the trials' own fraction.
     """
     above = float(np.mean(forces > ACTIVE_FORCE_N))
     if not np.isfinite(active_sampled).any():          # (runs saved before it was recorded)
         return f"; above zero in {above:.2f} of the trials"
-    predicted = norm.sf(norm.isf(above) / np.sqrt(2.0)) if 0.0 < above < 1.0 else above
+    widening = np.sqrt(1.0 + draw_scale ** 2)
+    predicted = norm.sf(norm.isf(above) / widening) if 0.0 < above < 1.0 else above
     return (f"; above zero in {above:.2f} of the trials, in {np.nanmean(active_sampled):.2f} of their draws "
             f"(a hinge: {predicted:.2f})")
 
@@ -250,19 +258,39 @@ def report(rows, args, elapsed, spread_rows=None):
     print(f"measurement test: trials with a suspect {k_f}/{len(ok)} "
           f"(95 % interval {binomial_interval(k_f, len(ok))[0]:.3f}-{binomial_interval(k_f, len(ok))[1]:.3f}); "
           f"with {MISREAD_LANDMARK} among them {k_r}/{len(ok)}")
-    for line in group_lines(ok, args, spread_rows):
+    for line in group_lines(rows, args, spread_rows):
         print(line)
 
 
-def group_lines(ok, args, spread_rows=None) -> list[str]:
-    """One line per muscle group: the Monte Carlo mean and SD against the mean SEs of the trials.
+def spread_values(rows, spread_rows=None) -> tuple[np.ndarray, list[int]]:
+    """The group forces (M, G) the Monte Carlo SD is taken from, and the indices into the converged
+    ``rows`` of the trials that are its first rows (the same seed in both runs: resampled together).
 
-    ok : the converged trials; spread_rows : the trials of another run with the same settings (many
-    more trials, without the costly sampled SEs), whose SD is then the one the SEs are compared with
+    spread_rows : the trials of another run with the same settings and seeds (many more trials,
+    without the costly sampled SEs); None: the SD of ``rows`` themselves
     """
+    position = {i: k for k, i in enumerate(i for i, r in enumerate(rows) if r["converged"])}
+    if spread_rows is None:
+        return np.array([rows[i]["groups"] for i in position]), list(position.values())
+    used = [r for r in spread_rows if r["converged"]]
+    if not used or used[0]["names"] != next(r for r in rows if r["converged"])["names"]:
+        raise SystemExit(f"the spread run: expected converged trials with the groups of the reported run, found "
+                         f"{used[0]['names'] if used else 'no converged trial'}")
+    shared = [i for i in range(min(len(rows), len(spread_rows))) if i in position and spread_rows[i]["converged"]]
+    if not np.allclose([rows[i]["groups"] for i in shared], [spread_rows[i]["groups"] for i in shared], atol=1e-6):
+        raise SystemExit("the spread run: expected the reported run's first trials (the same seeds), found "
+                         "other group forces")
+    rest = [i for i, r in enumerate(spread_rows) if r["converged"] and i not in set(shared)]
+    return np.array([spread_rows[i]["groups"] for i in shared + rest]), [position[i] for i in shared]
+
+
+def group_lines(rows, args, spread_rows=None) -> list[str]:
+    """One line per muscle group: the Monte Carlo mean and SD against the mean SEs of the trials, and
+    a verdict line (spread_rows: :func:`spread_values`)."""
+    ok = [r for r in rows if r["converged"]]
     truth = truth_groups(args.margin_N, getattr(args, "criterion", "linear"))
     groups, se = np.array([r["groups"] for r in ok]), np.array([r["se"] for r in ok])
-    spreads = groups if spread_rows is None else np.array([r["groups"] for r in spread_rows if r["converged"]])
+    spreads, paired = spread_values(rows, spread_rows)
     sampled = group_column(ok, "se_sampled") if args.se_samples else None
     bias_estimate = group_column(ok, "bias_estimate") if args.se_samples else None
     lines = []
@@ -290,21 +318,20 @@ def group_lines(ok, args, spread_rows=None) -> list[str]:
         line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
             mean_sampled, rms_sampled = np.nanmean(sampled[:, j]), np.sqrt(np.nanmean(sampled[:, j] ** 2))
-            lo, hi = ratio_interval(groups[:, j] if spread_rows is None else spreads[:, j], sampled[:, j],
-                                    paired=spread_rows is None)
-            line += (f"; mean sampled SE {mean_sampled:.3g} N, "
-                     f"SE / SD {mean_sampled / spread if spread > 0 else np.nan:.2f} "
+            (lo, hi), (rms_lo, rms_hi) = ratio_interval(spreads[:, j], sampled[paired, j])
+            mean_ratio, rms_ratio = (v / spread if spread > 0 else np.nan for v in (mean_sampled, rms_sampled))
+            line += (f"; mean sampled SE {mean_sampled:.3g} N, SE / SD {mean_ratio:.2f} "
                      f"(trials resampled: 95 % {lo:.2f}-{hi:.2f}; "
-                     f"RMS SE / SD {rms_sampled / spread if spread > 0 else np.nan:.2f}), "
+                     f"model SE (RMS) / SD {rms_ratio:.2f}, 95 % {rms_lo:.2f}-{rms_hi:.2f}), "
                      f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}; "
                      f"mean bias estimate {np.nanmean(bias_estimate[:, j]):+6.1f} N (estimate minus it: SD "
                      f"{np.std(groups[:, j] - bias_estimate[:, j], ddof=1):.2f} N, RMS error "
                      f"{np.sqrt(np.mean((groups[:, j] - bias_estimate[:, j] - truth[name]) ** 2)):.2f} N against "
                      f"{np.sqrt(np.mean((groups[:, j] - truth[name]) ** 2)):.2f} N)")
-            line += active_line(spreads[:, j], group_column(ok, "active_sampled")[:, j])
-            if name not in verdict["rare"]:
-                verdict["mean"].append(abs(mean_sampled / spread - 1.0) <= 0.25)
-                verdict["rms"].append(abs(rms_sampled / spread - 1.0) <= 0.25)
+            line += active_line(spreads[:, j], group_column(ok, "active_sampled")[:, j], args.se_draw_scale)
+            if name not in verdict["rare"]:                  # (a NaN ratio, no SE or no spread, counts as outside)
+                verdict["mean"].append(bool(abs(mean_ratio - 1.0) <= 0.25))
+                verdict["rms"].append(bool(abs(rms_ratio - 1.0) <= 0.25))
         lines.append(line)
     if sampled is not None:
         lines.append(f"sampled SE within 25 % of the MC SD: mean SE in {sum(verdict['mean'])}/{len(verdict['mean'])} "
@@ -324,7 +351,7 @@ def spread_trials(path: Path, args) -> list[dict]:
     saved = json.loads(path.read_text())
     if not isinstance(saved, dict) or "options" not in saved:
         raise SystemExit(f"{path}: expected a run saved with its options, found an older list of trials")
-    for key in SAME_SETTINGS:
+    for key in SAME_SETTINGS + ("max_iterations",):
         theirs, ours = saved["options"].get(key, "linear" if key == "criterion" else None), getattr(args, key)
         if theirs != ours:
             raise SystemExit(f"{path}: options.{key}: expected {ours!r} (the reported run's), found {theirs!r}")
@@ -358,6 +385,8 @@ def main():
                         help="with --report: the Monte Carlo SD from the trials of another --save with the same "
                              "sigma, upright, misread, margin and criterion (e.g. 1000 trials without --se-samples)")
     args = parser.parse_args()
+    if args.spread_from and not args.report:
+        parser.error("--spread-from: expected with --report (the SEs of a saved run against another's spread)")
     if args.report:
         saved = json.loads(args.report.read_text())
         if isinstance(saved, dict):                        # a list: saved before the options were

@@ -59,7 +59,7 @@ from solve.reconcile_qp import (
     step_solver,
 )
 from solve.reconcile_result import Reconciliation, Step, closing_lp, forces_source
-from solve.reconcile_sampling import moved_poses, reconciliation_draws, sampled_spread
+from solve.reconcile_sampling import DRAW_SCALE_RANGE, moved_poses, reconciliation_draws, sampled_spread
 from solve.reconcile_stats import ACTIVE_FORCE_N, Statistics, reconciliation_statistics
 from solve.wrench_derivative import finite_difference_jacobian, missing_jacobian
 
@@ -123,7 +123,10 @@ class ReconcileOptions:
             raise ValueError(f"max_iterations: expected a whole number >= 1, found {self.max_iterations!r}")
         if int(self.se_samples) != self.se_samples or self.se_samples < 0 or self.se_samples == 1:
             raise ValueError(f"se_samples: expected 0 or a whole number >= 2, found {self.se_samples!r}")
-        for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd", "se_draw_scale"):
+        low, high = DRAW_SCALE_RANGE
+        if isinstance(self.se_draw_scale, bool) or not low <= self.se_draw_scale <= high:
+            raise ValueError(f"se_draw_scale: expected a number from {low:g} to {high:g}, found {self.se_draw_scale!r}")
+        for name in ("tol", "decrease_tol", "damping", "residual_penalty", "gross_error_sd"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: expected a value > 0, found {getattr(self, name)!r}")
         if not self.effort_weight >= 0:

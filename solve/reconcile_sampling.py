@@ -27,6 +27,7 @@ import numpy as np
 from geometry.rotations import rotvec_to_matrix
 
 MIN_SAMPLES = 2          # converged draws needed for an SD
+DRAW_SCALE_RANGE = (0.1, 10.0)   # se_draw_scale: below, the SD over s is the solver's round-off; above, no use
 
 
 @dataclass(frozen=True)

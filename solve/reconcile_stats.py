@@ -89,13 +89,16 @@ class Statistics:
         docs/reconcile.md). Not subtracted from anything."""
         if not self.sampled:
             return None
-        return (self.group_sampled_mean_N - self.group_force_N) / (np.sqrt(1.0 + self.se_draw_scale ** 2) - 1.0)
+        s2 = self.se_draw_scale ** 2
+        return (self.group_sampled_mean_N - self.group_force_N) * (np.sqrt(1.0 + s2) + 1.0) / s2   # / (sqrt(1+s2)-1)
 
     @property
     def se_method(self) -> str:
         if self.group_se_sampled_N is None:
             return "linearised at the solution's active set"
         drawn = f"{self.se_converged} of {self.se_draws} perturbed-data reconciliations converged"
+        if self.se_draw_scale != 1.0:
+            drawn += f" (draws {self.se_draw_scale:g} times the measurements' SD, their SD divided by it)"
         return drawn if self.sampled else f"linearised at the solution's active set (only {drawn})"
 
 

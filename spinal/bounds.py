@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import os
 
+from solve.reconcile_sampling import DRAW_SCALE_RANGE
+
 WORLD_MM = 2000.0              # any world co-ordinate: a standing adult is < 2 m tall
 BODY_FRAME_MM = 500.0          # a point or centre of mass in a body's own frame (vertebra < 100 mm across)
 BODY_HEIGHT_MM = 200.0         # height of a body slice (adult L5 body about 30 mm)
@@ -38,7 +40,7 @@ MAX_INCREMENTS = 1000          # structural --increments
 MAX_CHUNK = 100_000            # trials per chunk
 MAX_ITERATIONS = 100_000       # SQP steps of one reconciliation (a converging one takes a few to tens)
 MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations for the group-force SEs (about 0.4-1 s each)
-MAX_SE_DRAW_SCALE = 10.0        # their draws' multiple of the measurements' SD
+MIN_SE_DRAW_SCALE, MAX_SE_DRAW_SCALE = DRAW_SCALE_RANGE   # their draws' multiple of the measurements' SD
 MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 

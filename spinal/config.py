@@ -94,7 +94,7 @@ PATH_KEYS = {("subject", "path"), ("stereo", "setup"), ("stereo", "readings"), (
              ("stereo", "scans"), ("loads", "appliances")}
 POSITIVE = {("geometry", "steps"), ("lp", "reaction_weight"), ("lp", "slack_weight"), ("reconcile", "gross_error_sd"),
             ("reconcile", "max_iterations"), ("reconcile", "bar_rounds"), ("reconcile", "tol"),
-            ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed"), ("reconcile", "se_draw_scale")}
+            ("lp", "moment_weight_upright"), ("lp", "moment_weight_flexed")}
 NON_NEGATIVE = {("loads", "dead_load_N"), ("reconcile", "se_samples"), ("reconcile", "se_seed")}
 MAX_STEPS = bounds.MAX_STEPS
 # largest plausible value of a number key (docs/reliability.md)
@@ -102,6 +102,7 @@ MAXIMUM = {("geometry", "steps"): MAX_STEPS, ("loads", "dead_load_N"): bounds.FO
            ("lp", "reaction_weight"): bounds.OBJECTIVE_WEIGHT, ("lp", "moment_weight_upright"): bounds.OBJECTIVE_WEIGHT,
            ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT,
            ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES, ("reconcile", "se_draw_scale"): bounds.MAX_SE_DRAW_SCALE}
+MINIMUM = {("reconcile", "se_draw_scale"): bounds.MIN_SE_DRAW_SCALE}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 
@@ -147,6 +148,8 @@ def _check_range(path: Path, section: str, name: str, value) -> None:
         raise InputError(path, "out of range", key=key, expected="a value > 0", found=value)
     if (section, name) in MAXIMUM and value > MAXIMUM[(section, name)]:
         raise InputError(path, "out of range", key=key, expected=f"at most {MAXIMUM[(section, name)]:g}", found=value)
+    if (section, name) in MINIMUM and not value >= MINIMUM[(section, name)]:
+        raise InputError(path, "out of range", key=key, expected=f"at least {MINIMUM[(section, name)]:g}", found=value)
     if (section, name) in NON_NEGATIVE and not value >= 0:
         raise InputError(path, "out of range", key=key, expected="a value >= 0", found=value)
     if (section, name) == ("reconcile", "se_samples") and value == 1:       # an SD needs two draws

@@ -149,8 +149,13 @@ def test_config_section_is_validated(tmp_path):
         with pytest.raises(InputError, match=f"reconcile.se_samples.*{problem}|{problem}.*reconcile.se_samples"):
             load_config(tmp_path / "bad3.toml")
     assert config.reconcile.se_draw_scale == 1.0
-    for value, problem in (("0.0", "out of range"), ("-2.0", "out of range"), ("11.0", "out of range"),
-                           ('"2"', "wrong type")):
+    from spinal.reconciliation import reconcile_options
+
+    (tmp_path / "scaled.toml").write_text(text + "\n[reconcile]\nse_draw_scale = 2\n")
+    scaled = load_config(tmp_path / "scaled.toml").reconcile
+    assert scaled.se_draw_scale == 2.0 and reconcile_options(scaled).se_draw_scale == 2.0      # reaches the options
+    for value, problem in (("0.0", "out of range"), ("0.05", "out of range"), ("-2.0", "out of range"),
+                           ("11.0", "out of range"), ('"2"', "wrong type"), ("inf", "not finite")):
         (tmp_path / "bad4.toml").write_text(text + f"\n[reconcile]\nse_draw_scale = {value}\n")
         with pytest.raises(InputError, match=f"reconcile.se_draw_scale.*{problem}|{problem}.*reconcile.se_draw_scale"):
             load_config(tmp_path / "bad4.toml")

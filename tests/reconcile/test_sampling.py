@@ -159,7 +159,7 @@ def test_reconcile_samples_around_the_measured_landmarks_from_the_reconciled_pos
     assert np.array_equal(st.group_se_best_N, st.group_se_sampled_N)
     assert all(np.array_equal(p, out.positions[-1]) for p in starts)          # from the reconciled posture
     assert np.allclose(st.group_sampled_mean_N, np.mean(drawn, axis=0))
-    assert st.se_draw_scale == scale
+    assert st.se_draw_scale == scale and "draws 2 times the measurements' SD" in st.se_method
     assert np.allclose(seen["drawn"], scale * measurement_draws(cov, 3, np.random.default_rng(7)))
     assert np.allclose(st.group_se_sampled_N, np.std(drawn, axis=0, ddof=1) / scale)
     assert np.array_equal(st.group_sampled_active, np.mean(np.array(drawn) > 1e-7, axis=0))
@@ -204,6 +204,6 @@ def test_without_samples_the_linearised_ses_are_reported(model, noisy_small):
     for bad in (-1, 1, 1.5):
         with pytest.raises(ValueError, match="se_samples"):
             ReconcileOptions(se_samples=bad)
-    for bad in (0.0, -1.0, float("nan")):
+    for bad in (0.0, 0.05, -1.0, 11.0, float("nan"), float("inf"), True):
         with pytest.raises(ValueError, match="se_draw_scale"):
             ReconcileOptions(se_draw_scale=bad)
