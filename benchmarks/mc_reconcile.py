@@ -173,14 +173,19 @@ def group_column(rows, key: str) -> np.ndarray:
     return np.array([np.full(len(r["groups"]), np.nan) if r.get(key) is None else r[key] for r in rows], float)
 
 
-def sd_interval(values: np.ndarray, resamples: int = 4000) -> tuple[float, float]:
+def resampled_sds(values: np.ndarray, seed: int, resamples: int = 4000) -> tuple[np.ndarray, np.ndarray]:
+    """Bootstrap of the trials: the (resamples, M) indices drawn and the SD of each resample."""
+    pick = np.random.default_rng(seed).integers(0, len(values), (resamples, len(values)))
+    return pick, values[pick].std(axis=1, ddof=1)
+
+
+def sd_interval(values: np.ndarray) -> tuple[float, float]:
     """95 % interval of SD(values) with the trials resampled (bootstrap: a group force that is zero in
     most trials is far from normal, and the chi-square interval of a normal SD would be too narrow)."""
-    pick = np.random.default_rng(1).integers(0, len(values), (resamples, len(values)))
-    return tuple(float(v) for v in np.percentile(values[pick].std(axis=1, ddof=1), [2.5, 97.5]))
+    return tuple(float(v) for v in np.percentile(resampled_sds(values, 1)[1], [2.5, 97.5]))
 
 
-def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) -> tuple[tuple, tuple]:
+def ratio_interval(values: np.ndarray, se: np.ndarray) -> tuple[tuple, tuple]:
     """95 % intervals of mean(SE) / SD(values) and of the model SE sqrt(mean(SE^2)) / SD(values), the
     trials resampled (bootstrap; no normality assumed, so a spread set by a few trials shows as a wide
     interval). ``se`` belongs to the first len(se) trials of ``values`` (the same run, or a larger run
@@ -188,8 +193,7 @@ def ratio_interval(values: np.ndarray, se: np.ndarray, resamples: int = 4000) ->
 
     values : (M,) the trials' group forces, N; se : (N,), N <= M, the SEs of the first N of them
     """
-    pick = np.random.default_rng(0).integers(0, len(values), (resamples, len(values)))
-    spread = values[pick].std(axis=1, ddof=1)
+    pick, spread = resampled_sds(values, 0)
     spread = np.where(spread > 0, spread, np.nan)
     drawn = np.where(pick < len(se), se[np.minimum(pick, len(se) - 1)], np.nan)
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -280,7 +284,8 @@ def spread_values(rows, spread_rows=None) -> tuple[np.ndarray, list[int]]:
     if not np.allclose([rows[i]["groups"] for i in shared], [spread_rows[i]["groups"] for i in shared], atol=1e-6):
         raise SystemExit("the spread run: expected the reported run's first trials (the same seeds), found "
                          "other group forces")
-    rest = [i for i, r in enumerate(spread_rows) if r["converged"] and i not in set(shared)]
+    in_shared = set(shared)
+    rest = [i for i, r in enumerate(spread_rows) if r["converged"] and i not in in_shared]
     return np.array([spread_rows[i]["groups"] for i in shared + rest]), [position[i] for i in shared]
 
 
@@ -293,6 +298,7 @@ def group_lines(rows, args, spread_rows=None) -> list[str]:
     spreads, paired = spread_values(rows, spread_rows)
     sampled = group_column(ok, "se_sampled") if args.se_samples else None
     bias_estimate = group_column(ok, "bias_estimate") if args.se_samples else None
+    active = group_column(ok, "active_sampled") if args.se_samples else None
     lines = []
     if sampled is not None:
         used = [r["se_converged"] for r in ok]
@@ -317,18 +323,9 @@ def group_lines(rows, args, spread_rows=None) -> list[str]:
         error = np.abs(groups[:, j] - truth[name])
         line += f", truth within 1.96 SE {np.mean(error <= 1.96 * se[:, j]):.2f}"
         if sampled is not None:
-            mean_sampled, rms_sampled = np.nanmean(sampled[:, j]), np.sqrt(np.nanmean(sampled[:, j] ** 2))
-            (lo, hi), (rms_lo, rms_hi) = ratio_interval(spreads[:, j], sampled[paired, j])
-            mean_ratio, rms_ratio = (v / spread if spread > 0 else np.nan for v in (mean_sampled, rms_sampled))
-            line += (f"; mean sampled SE {mean_sampled:.3g} N, SE / SD {mean_ratio:.2f} "
-                     f"(trials resampled: 95 % {lo:.2f}-{hi:.2f}; "
-                     f"model SE (RMS) / SD {rms_ratio:.2f}, 95 % {rms_lo:.2f}-{rms_hi:.2f}), "
-                     f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled[:, j]):.2f}; "
-                     f"mean bias estimate {np.nanmean(bias_estimate[:, j]):+6.1f} N (estimate minus it: SD "
-                     f"{np.std(groups[:, j] - bias_estimate[:, j], ddof=1):.2f} N, RMS error "
-                     f"{np.sqrt(np.mean((groups[:, j] - bias_estimate[:, j] - truth[name]) ** 2)):.2f} N against "
-                     f"{np.sqrt(np.mean((groups[:, j] - truth[name]) ** 2)):.2f} N)")
-            line += active_line(spreads[:, j], group_column(ok, "active_sampled")[:, j], args.se_draw_scale)
+            text, mean_ratio, rms_ratio = sampled_part(groups[:, j], spreads[:, j], sampled[:, j], paired,
+                                                       bias_estimate[:, j], active[:, j], truth[name], args)
+            line += text
             if name not in verdict["rare"]:                  # (a NaN ratio, no SE or no spread, counts as outside)
                 verdict["mean"].append(bool(abs(mean_ratio - 1.0) <= 0.25))
                 verdict["rms"].append(bool(abs(rms_ratio - 1.0) <= 0.25))
@@ -339,6 +336,29 @@ def group_lines(rows, args, spread_rows=None) -> list[str]:
                      f"not compared (above zero in fewer than {RARE_FRACTION:.0%} of the trials): "
                      f"{', '.join(verdict['rare']) or 'none'}")
     return lines
+
+
+def sampled_part(forces, spreads, sampled, paired, bias_estimate, active, truth, args) -> tuple[str, float, float]:
+    """A group line's sampled-SE part, with its mean-SE and model-SE ratios to the MC SD.
+
+    forces : (T,) the trials' group force, N; spreads : (M,) the forces the SD is taken from
+    (:func:`spread_values`, ``paired`` the trials among its first rows); sampled, bias_estimate,
+    active : (T,) the trials' sampled SE (N), bias estimate (N) and fraction of active draws; truth : N
+    """
+    spread = spreads.std(ddof=1) if len(spreads) > 1 else np.nan
+    error = np.abs(forces - truth)
+    mean_sampled, rms_sampled = np.nanmean(sampled), np.sqrt(np.nanmean(sampled ** 2))
+    (lo, hi), (rms_lo, rms_hi) = ratio_interval(spreads, sampled[paired])
+    mean_ratio, rms_ratio = (v / spread if spread > 0 else np.nan for v in (mean_sampled, rms_sampled))
+    text = (f"; mean sampled SE {mean_sampled:.3g} N, SE / SD {mean_ratio:.2f} "
+            f"(trials resampled: 95 % {lo:.2f}-{hi:.2f}; "
+            f"model SE (RMS) / SD {rms_ratio:.2f}, 95 % {rms_lo:.2f}-{rms_hi:.2f}), "
+            f"truth within 1.96 SE {np.mean(error <= 1.96 * sampled):.2f}; "
+            f"mean bias estimate {np.nanmean(bias_estimate):+6.1f} N (estimate minus it: SD "
+            f"{np.std(forces - bias_estimate, ddof=1):.2f} N, RMS error "
+            f"{np.sqrt(np.mean((forces - bias_estimate - truth) ** 2)):.2f} N against "
+            f"{np.sqrt(np.mean((forces - truth) ** 2)):.2f} N)")
+    return text + active_line(spreads, active, args.se_draw_scale), mean_ratio, rms_ratio
 
 
 RARE_FRACTION = 0.01      # a group the truth leaves at zero and fewer trials than this use has no spread to compare
