@@ -48,6 +48,7 @@ from solve.reconcile_stats import ACTIVE_FORCE_N
 from solve.wrench_derivative import missing_jacobian
 from spinal.lp_io import read_poses, step_poses
 from spinal.reconciliation import final_error, registered_upright
+from spinal.study.summary import RARE_FRACTION  # a group fewer trials use has no spread to compare
 from spinal.subject import load_subject
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -361,7 +362,6 @@ def sampled_part(forces, spreads, sampled, paired, bias_estimate, active, truth,
     return text + active_line(spreads, active, args.se_draw_scale), mean_ratio, rms_ratio
 
 
-RARE_FRACTION = 0.01      # a group the truth leaves at zero and fewer trials than this use has no spread to compare
 KEPT_OPTIONS = ("report", "save", "spread_from")       # a report's own, not taken from the saved run
 SAME_SETTINGS = ("sigma", "upright", "misread", "margin_N", "criterion")
 

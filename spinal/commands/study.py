@@ -73,6 +73,11 @@ def register(subparsers) -> None:
     p.add_argument("--max-iterations", dest="max_iterations", type=int, default=None, metavar="N",
                    help="with --reconcile: SQP steps of a reconciliation at most (count); "
                         "default [reconcile] max_iterations (1000)")
+    p.add_argument("--se-samples", dest="se_samples", type=int, default=None, metavar="N",
+                   help="with --reconcile: perturbed-data reconciliations per trial for the sampled group-force SEs "
+                        "(count, 0 or >= 2; N + 1 reconciliations a trial); the report sets the linearised and "
+                        "the sampled SEs against the spread of the trials. Default 0: linearised SEs only "
+                        "(not the configuration's [reconcile] se_samples)")
     p.add_argument("--no-progress", dest="progress", action="store_false",
                    help="no progress bar (trials per second); default: shown")
     add_out(p, "DIR", "study folder; required", type=Path)
@@ -95,10 +100,14 @@ def check_options(args) -> None:
                          f"{bounds.MAX_TRIALS_TOTAL}", found=f"{len(args.sigma_mm)} x {args.trials}")
     if args.scheduler and args.dask:
         raise InputError(None, "conflicting options", key="--dask", expected="either --dask (local) or --scheduler")
-    for dest, option in (("gross_error_sd", "--gross-error-sd"), ("max_iterations", "--max-iterations")):
+    for dest, option in (("gross_error_sd", "--gross-error-sd"), ("max_iterations", "--max-iterations"),
+                         ("se_samples", "--se-samples")):
         if getattr(args, dest) is not None and not args.reconcile:
             raise InputError(None, "option without --reconcile", key=option, expected="also --reconcile",
                              found=getattr(args, dest))
+    if args.se_samples == 1:                                             # an SD needs two draws
+        raise InputError(None, "one draw has no spread", key="--se-samples", expected="0 or a count >= 2",
+                         found=args.se_samples)
     if args.out.exists() and not args.out.is_dir():
         raise InputError(args.out, "not a folder", key="--out", expected="a study folder")
     check_output_folder(args.out, "study")
@@ -115,7 +124,8 @@ def run(args) -> int:
     timing, numbers = run_study(args.config, args.out, args.sigma_mm, args.trials, noise_on=args.noise_on,
                                 seed=args.seed, truth=args.truth, final_step=args.final_step, tolerance=args.tolerance,
                                 execution=execution,
-                                reconcile=Reconcile(args.reconcile, args.gross_error_sd, args.max_iterations))
+                                reconcile=Reconcile(args.reconcile, args.gross_error_sd, args.max_iterations,
+                                                    args.se_samples or 0))
     print(f"study: {timing['trials_run']} trial(s) run in {timing['elapsed_s']:.1f} s "
           f"({timing['trials_per_s']:.1f} trials/s, {timing['executor']}); total {time.perf_counter() - start:.1f} s")
     print(numbers["headline"])

@@ -24,16 +24,19 @@ PREFIX = "reconciled_"           # of every reconciled column of the trial table
 P_LEVEL = 0.05                   # the global test rejects at this p
 
 
-def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names) -> dict:
+def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names, sampled: bool = False) -> dict:
     """One trial's reconciled columns.
 
     rec : the trial's reconciliation
     force_row : :func:`spinal.study.trials.force_error_metrics` of its strand forces (NaN forces when
         it did not converge)
     group_names : (G,) the muscle groups of the force columns
+    sampled : the study samples the SEs (``--se-samples``): add ``reconciled_se_sampled_<group>_N``
 
     Returns ``reconciled_`` + the force columns (N, % of the truth), ``reconciled_se_<group>_N``
-    (posterior SE, N), ``reconciled_converged`` (bool), ``reconciled_status``,
+    (linearised posterior SE, N), with ``sampled`` ``reconciled_se_sampled_<group>_N`` (the SD over
+    the perturbed-data reconciliations, N; NaN where fewer than two converged),
+    ``reconciled_converged`` (bool), ``reconciled_status``,
     ``reconciled_steps`` (trial SQP steps), ``reconciled_chi2``, ``reconciled_dof``,
     ``reconciled_p_value``, ``reconciled_suspects`` (landmarks beyond the gross-error threshold),
     ``reconciled_largest_adjustment_mm`` and ``reconciled_closing_lp`` (bool: the forces are the
@@ -45,6 +48,9 @@ def reconciliation_columns(rec: Reconciliation, force_row: dict, group_names) ->
     row = {PREFIX + name: value for name, value in force_row.items()}
     se = dict(zip(stats.group_names, stats.group_se_N)) if stats is not None else {}
     row |= {f"{PREFIX}se_{g}_N": float(se.get(g, math.nan)) for g in group_names}
+    if sampled:
+        drawn = dict(zip(stats.group_names, stats.group_se_sampled_N)) if stats is not None and stats.sampled else {}
+        row |= {f"{PREFIX}se_sampled_{g}_N": float(drawn.get(g, math.nan)) for g in group_names}
     nan = math.nan
     largest = float(np.linalg.norm(rec.adjustment_mm, axis=1).max()) if rec.converged and len(rec.measured) else nan
     row |= {f"{PREFIX}converged": bool(rec.converged), f"{PREFIX}status": rec.status,

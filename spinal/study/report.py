@@ -149,7 +149,36 @@ def reconciled_lines(summary: pd.DataFrame, info: dict) -> list[str]:
             + " | ".join(f"{error_cell(r, g)} / {error_cell(r, g, 'reconciled_')}" for g in groups)
             + f" | {r.within_10pct_fraction:.2f} / {r.reconciled_within_10pct_fraction:.2f}, "
               f"{r.within_20pct_fraction:.2f} / {r.reconciled_within_20pct_fraction:.2f} |")
-    return lines + [""]
+    return lines + [""] + se_calibration_lines(summary)
+
+
+def se_calibration_lines(summary: pd.DataFrame) -> list[str]:
+    """Per sigma and group: the spread of the reconciled force over the converged trials against the
+    model SE (root mean square of the trials' SEs), linearised and, with ``--se-samples``, sampled."""
+    head = "reconciled_force_sd_"
+    groups = [c[len(head):-len("_N")] for c in summary.columns if c.startswith(head)]
+    sampled = any(c.startswith("reconciled_model_se_sampled_") for c in summary.columns)
+    lines = ["### Group-force SEs against the spread of the trials", "",
+             "Per sigma and group: the SD of the reconciled group force over the converged trials (the Monte "
+             "Carlo spread) and the model SE, the root mean square of the trials' own SEs (Morris, White & "
+             "Crowther 2019), with its ratio to the SD (1: calibrated; the acceptance of docs/reconcile.md asks "
+             "for 0.75-1.25). The linearised SEs overstate the spread where the forces are conic in the posture; "
+             + ("the sampled ones are the reconciliations' own SEs (`--se-samples`)." if sampled else
+                "run with `--se-samples N` for the sampled SEs, the ones `spinal reconcile` reports."), "",
+             "| sigma mm | group | carries force in | SD (N) | linearised model SE (N), / SD |"
+             + (" sampled model SE (N), / SD |" if sampled else ""),
+             "|---|---|---|---|---|" + ("---|" if sampled else "")]
+    for _, r in summary.iterrows():
+        for g in groups:
+            cells = [f"{r[f'reconciled_model_se_{kind}{g}_N']:.3g}, {_ratio(r[f'reconciled_se_{kind}ratio_{g}'])}"
+                     for kind in ("", "sampled_")[:1 + sampled]]
+            lines.append(f"| {r.sigma_mm:g} | {g} | {r[f'reconciled_active_fraction_{g}']:.2f} of the trials | "
+                         f"{_ratio(r[head + g + '_N'], '.3g')} | " + " | ".join(cells) + " |")
+    return lines + ["", "-: no spread to compare (the group carries force in fewer than 1 % of the trials).", ""]
+
+
+def _ratio(value: float, spec: str = ".2f") -> str:
+    return format(value, spec) if np.isfinite(value) else "-"
 
 
 def answer_lines(summary: pd.DataFrame, info: dict) -> list[str]:

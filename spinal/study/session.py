@@ -29,20 +29,26 @@ class Execution:
 
 @dataclass(frozen=True)
 class Reconcile:
-    """``--reconcile`` and its overrides of the configuration's [reconcile] section (None: as there)."""
+    """``--reconcile`` and its overrides of the configuration's [reconcile] section (None: as there).
+
+    se_samples : perturbed-data reconciliations per trial for the sampled group-force SEs (count;
+        ``--se-samples``). Not the configuration's: the study measures the spread over its own
+        trials, so by default (0) it does not pay se_samples more reconciliations per trial and its
+        SE columns are the linearised ones; with N >= 2 they are sampled as well, and the report sets
+        both against the spread of the trials (:func:`spinal.study.summary.se_calibration`).
+    """
 
     enabled: bool = False
     gross_error_sd: float | None = None
     max_iterations: int | None = None
+    se_samples: int = 0
 
     def options(self, config) -> ReconcileOptions | None:
         """The reconciliation's options ([reconcile] of the run configuration, or defaults), None when off."""
         if not self.enabled:
             return None
         options = reconcile_options(config.reconcile, self.gross_error_sd, self.max_iterations)
-        # the study measures the spread over its own trials; sampling each trial's SEs would cost
-        # se_samples more reconciliations per trial, so its SE columns are the linearised ones
-        return replace(options, se_samples=0)
+        return replace(options, se_samples=self.se_samples)
 
 
 def run_study(config_path: str | Path, out: Path, sigmas_mm, trials: int, *, noise_on: str = "landmarks",

@@ -87,10 +87,14 @@ UPRIGHT_METRIC = "upright=effective"      # the upright poses' error in the metr
 
 
 def reconcile_identity(options: ReconcileOptions) -> bytes:
-    """The reconciliation's part of a study's identity: the options' repr without the SE-sampling keys
-    (a study never samples, :mod:`spinal.study.session`), so that a study made before they existed resumes,
-    and the metric's tag: trials reconciled with the upright held exact in the metric do not mix with these."""
-    kept = ", ".join(f"{f.name}={getattr(options, f.name)!r}" for f in fields(options) if not f.name.startswith("se_"))
+    """The reconciliation's part of a study's identity: the options' repr and the metric's tag (trials
+    reconciled with the upright held exact in the metric do not mix with these).
+
+    Without sampled SEs (``se_samples`` 0, the default of a study, :mod:`spinal.study.session`) the
+    SE-sampling keys are left out, so that a study made before they existed resumes."""
+    sampled = options.se_samples > 0
+    kept = ", ".join(f"{f.name}={getattr(options, f.name)!r}" for f in fields(options)
+                     if sampled or not f.name.startswith("se_"))
     return f"{type(options).__name__}({kept}), {UPRIGHT_METRIC}".encode()
 
 

@@ -7,11 +7,13 @@ import math
 import numpy as np
 import pandas as pd
 
+from solve.reconcile_stats import ACTIVE_FORCE_N
 from spinal.study.reconciled import P_LEVEL
 from spinal.study.reconciled import PREFIX as RECONCILED
 from spinal.study_exec import threshold_sigma, wilson_interval
 
 QUANTILES = (0.05, 0.5, 0.95)
+RARE_FRACTION = 0.01               # a group fewer trials than this use has no spread to compare its SEs with
 WITHIN = (0.10, 0.20)              # group forces within 10 % and 20 % of the truth
 IN_MOST_TRIALS = 0.9               # ... in 90 % of the trials
 
@@ -106,6 +108,37 @@ def reconciled_row(part: pd.DataFrame) -> dict:
     row |= _quantiles(part[RECONCILED + "chi2"] / part[RECONCILED + "dof"], RECONCILED + "chi2_per_dof")
     for column in ("steps", "suspects"):
         row |= _quantiles(part[RECONCILED + column], RECONCILED + column)
+    return row | se_calibration(converged)
+
+
+def se_calibration(converged: pd.DataFrame) -> dict:
+    """The reconciliation's group-force SEs against the spread of its forces over the converged
+    trials of one sigma (the Monte Carlo SD, ddof 1).
+
+    Per group: ``reconciled_force_sd_<group>_N``; the model SE, the root mean square of the trials'
+    SEs (Morris, White & Crowther, *Stat. Med.* 38, 2019; the mean of the SEs would be biased low for
+    a group that is zero in most draws, docs/reconcile.md), ``reconciled_model_se_<group>_N`` of the
+    linearised SEs and, where the study sampled them (``--se-samples``),
+    ``reconciled_model_se_sampled_<group>_N``; and each over the SD, ``reconciled_se_ratio_<group>``
+    and ``reconciled_se_sampled_ratio_<group>``. ``reconciled_active_fraction_<group>``: the fraction
+    of the trials in which the group carries force; below RARE_FRACTION the few trials that use it
+    set the SD, and the ratios are NaN (as with fewer than two trials or no spread).
+    """
+    row = {}
+    for g in group_names(converged, RECONCILED):
+        forces = converged[f"{RECONCILED}force_{g}_N"]
+        active = float(np.mean(forces > ACTIVE_FORCE_N)) if len(forces) else math.nan
+        sd = float(forces.std(ddof=1)) if len(forces) > 1 and active >= RARE_FRACTION else math.nan
+        row[f"{RECONCILED}force_sd_{g}_N"] = sd
+        row[f"{RECONCILED}active_fraction_{g}"] = active
+        for kind in ("", "sampled_"):
+            column = f"{RECONCILED}se_{kind}{g}_N"
+            if column not in converged.columns:
+                continue
+            se = converged[column].dropna()           # sampled: NaN where fewer than two draws converged
+            model_se = float(np.sqrt(np.mean(se ** 2))) if len(se) else math.nan
+            row[f"{RECONCILED}model_se_{kind}{g}_N"] = model_se
+            row[f"{RECONCILED}se_{kind}ratio_{g}"] = model_se / sd if sd > 0 else math.nan
     return row
 
 

@@ -24,7 +24,7 @@ trial's result depends only on (seed, sigma, trial) and not on which trials a wo
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.stats import norm
@@ -342,18 +342,26 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
         row |= {k: float(v[t]) for k, v in geometry.items()} | chain
         if spec.reconcile is not None:
             row |= reconciled_metrics(ctx, positions[t], rotations[t], measured[t], covariance[t],
-                                      pose_covariance[t, 0])
+                                      pose_covariance[t, 0], se_seed=trial_se_seed(spec.reconcile, seeds[t]))
         rows.append(row)
     return rows
 
 
-def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance, upright_covariance) -> dict:
+def trial_se_seed(options, seed: np.random.SeedSequence) -> int:
+    """The seed of one trial's SE draws: a function of the trial's own seed and ``[reconcile] se_seed``,
+    so that the draws' errors are independent from trial to trial (and of the trial's noise)."""
+    return int(np.random.SeedSequence([options.se_seed, *seed.generate_state(4)]).generate_state(1)[0])
+
+
+def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance, upright_covariance,
+                       se_seed: int = 0) -> dict:
     """The reconciled columns of one trial (:mod:`spinal.study.reconciled`).
 
     positions : (S, B, 3) mm, rotations : (S, B, 3, 3): the trial's fitted poses (step 0 held, the
     last step the start); measured : (S, L, 3) mm and covariance : (S, L, 3, 3) mm^2: its noisy
     landmarks, of which the final posture's are reconciled; upright_covariance : (B, 6, 6) the
-    fitted upright poses' (their share enters the metric, solve.reconcile_metric). The reconciliation is
+    fitted upright poses' (their share enters the metric, solve.reconcile_metric); se_seed : the seed
+    of its SE draws (:func:`trial_se_seed`; with ``se_samples`` > 0). The reconciliation is
     :func:`spinal.reconciliation.reconcile_posture` (``solve.reconcile.reconcile``) on the worker's
     own model (``reconcile`` restarts its solver cold), with one BLAS thread: the outcome of a
     reconciliation near its convergence test can change with the rounding of a multi-threaded BLAS
@@ -364,9 +372,9 @@ def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covari
     from threadpoolctl import threadpool_limits
     with threadpool_limits(limits=1, user_api="blas"):
         rec = reconcile_posture(ctx.reconcile_model, positions, rotations, measured[-1], covariance[-1],
-                                ctx.spec.reconcile, upright_covariance=upright_covariance)
+                                replace(ctx.spec.reconcile, se_seed=se_seed), upright_covariance=upright_covariance)
     forces = force_error_metrics(ctx, rec.strand_force_N if rec.converged else None)
-    return reconciliation_columns(rec, forces, ctx.group_names)
+    return reconciliation_columns(rec, forces, ctx.group_names, sampled=ctx.spec.reconcile.se_samples > 0)
 
 
 def sampled_trial(spec: StudySpec, sigma_mm: float, seed: np.random.SeedSequence):

@@ -55,6 +55,7 @@ def test_options_come_from_the_reconcile_section_with_the_command_line_over_it()
     assert Reconcile(True).options(config) == ReconcileOptions()          # the sample's section holds the defaults
     # its se_samples = 20 is not used: a study measures the spread over its trials (linearised SE columns)
     assert config.reconcile.se_samples == 20 and Reconcile(True).options(config).se_samples == 0
+    assert Reconcile(True, se_samples=5).options(config) == ReconcileOptions(se_samples=5)   # --se-samples
     edited = replace(config, reconcile=ReconcileConfig(gross_error_sd=3.0, max_iterations=7, bar_rounds=2, tol=1e-7))
     assert Reconcile(True).options(edited) == ReconcileOptions(gross_error_sd=3.0, max_iterations=7, bar_rounds=2,
                                                                tol=1e-7)
@@ -62,16 +63,20 @@ def test_options_come_from_the_reconcile_section_with_the_command_line_over_it()
                                                                        bar_rounds=2, tol=1e-7)
 
 
-def test_the_se_sampling_keys_are_not_part_of_the_study_identity():
-    """A study never samples SEs; its identity is the options' repr without those keys, tagged with the
-    metric (the upright's error in it), so that trials reconciled with the upright exact do not mix in."""
+def test_the_se_sampling_keys_are_part_of_the_study_identity_only_when_it_samples():
+    """Without sampled SEs the identity is the options' repr without those keys (a study made before
+    they existed resumes), tagged with the metric (the upright's error in it), so that trials
+    reconciled with the upright exact do not mix in; with them, every SE key counts."""
     from spinal.study.spec import reconcile_identity
 
     assert reconcile_identity(ReconcileOptions()).decode() == repr(ReconcileOptions()).replace(
         ", se_samples=0, se_seed=0, se_draw_scale=1.0", "") + ", upright=effective"
-    assert reconcile_identity(ReconcileOptions(se_samples=20, se_seed=3, se_draw_scale=2.0)) == reconcile_identity(
+    assert reconcile_identity(ReconcileOptions(se_seed=3, se_draw_scale=2.0)) == reconcile_identity(
         ReconcileOptions())
     assert reconcile_identity(ReconcileOptions(max_iterations=7)) != reconcile_identity(ReconcileOptions())
+    sampled = {reconcile_identity(ReconcileOptions(se_samples=n, se_seed=seed, se_draw_scale=scale))
+               for n, seed, scale in ((20, 0, 1.0), (30, 0, 1.0), (20, 3, 1.0), (20, 0, 2.0))}
+    assert len(sampled) == 4 and reconcile_identity(ReconcileOptions()) not in sampled
 
 
 def test_reconciliation_is_part_of_the_study_identity():
@@ -199,6 +204,11 @@ def test_direct_options_reach_every_trial():
     (["--reconcile", "--max-iterations", "1000000000"], "--max-iterations"),
     (["--max-iterations", "3"], "--max-iterations"),                  # without --reconcile
     (["--gross-error-sd", "3"], "--gross-error-sd"),
+    (["--se-samples", "3"], "--se-samples"),                          # without --reconcile
+    (["--reconcile", "--se-samples", "1"], "--se-samples"),           # one draw has no spread
+    (["--reconcile", "--se-samples", "-2"], "--se-samples"),
+    (["--reconcile", "--se-samples", "2.5"], "--se-samples"),
+    (["--reconcile", "--se-samples", "100000"], "--se-samples"),
 ])
 def test_bad_reconcile_options_exit_2_with_one_line_and_write_nothing(tmp_path, capsys, extra, expected):
     out = tmp_path / "out"
@@ -230,3 +240,52 @@ def test_each_trial_is_reconciled_with_its_upright_fit_covariance(monkeypatch):
     movable = np.ones(len(expected), bool)
     movable[ctx.ground] = False
     assert np.all(expected[~movable] == 0) and np.all(np.diagonal(expected[movable], axis1=1, axis2=2) > 0)
+
+
+def test_sampled_ses_are_columns_and_the_report_sets_both_kinds_against_the_spread(tmp_path):
+    """``--se-samples 2``: every trial's sampled SEs (its own draws) beside the linearised ones; the
+    summary's model SE is the root mean square of the trials' SEs, over the SD of their forces."""
+    out = tmp_path / "out"
+    argv = BASE + ["--sigma-mm", "0.1", "--trials", "3", "--seed", "4", "--reconcile", "--se-samples", "2",
+                   "--out", str(out)]
+    assert main(argv) == 0
+    trials = pd.read_parquet(out / "trials.parquet")
+    assert trials["reconciled_converged"].all()
+    sampled = trials[[f"reconciled_se_sampled_{g}_N" for g in ("multifidus", "semispinalis")]]
+    assert (sampled > 0).all().all()
+    assert sampled["reconciled_se_sampled_multifidus_N"].nunique() == 3          # each trial its own draws
+    summary = pd.read_csv(out / "summary.csv")
+    forces = trials["reconciled_force_multifidus_N"]
+    for kind in ("", "sampled_"):
+        model_se = np.sqrt(np.mean(trials[f"reconciled_se_{kind}multifidus_N"] ** 2))
+        assert summary[f"reconciled_model_se_{kind}multifidus_N"][0] == pytest.approx(model_se, rel=1e-9)
+        assert summary[f"reconciled_se_{kind}ratio_multifidus"][0] == pytest.approx(model_se / forces.std(), rel=1e-9)
+    report = (out / "report.md").read_text()
+    assert "Group-force SEs against the spread" in report and "sampled model SE (N), / SD" in report
+    assert f"| 0.1 | multifidus | 1.00 of the trials | {forces.std():.3g} |" in report
+
+
+def test_trial_se_seeds_are_the_trials_own_and_reproducible():
+    from spinal.study.trials import trial_se_seed
+
+    seeds = trial_seed_sequences(4, 0, 0, 3)
+    options = ReconcileOptions(se_samples=2)
+    drawn = [trial_se_seed(options, s) for s in seeds]
+    assert len(set(drawn)) == 3 and drawn == [trial_se_seed(options, s) for s in trial_seed_sequences(4, 0, 0, 3)]
+    assert trial_se_seed(replace(options, se_seed=1), seeds[0]) != drawn[0]
+
+
+def test_se_calibration_is_the_rms_se_over_the_sd_and_skips_rare_groups():
+    from spinal.study.summary import se_calibration
+
+    frame = pd.DataFrame({"reconciled_force_a_N": [1.0, 3.0, 5.0], "reconciled_se_a_N": [1.0, 2.0, 2.0],
+                          "reconciled_se_sampled_a_N": [3.0, np.nan, 4.0],
+                          "reconciled_force_b_N": [0.0, 0.0, 0.0], "reconciled_se_b_N": [0.5, 0.5, 0.5]})
+    row = se_calibration(frame)
+    assert row["reconciled_force_sd_a_N"] == pytest.approx(2.0)
+    assert row["reconciled_model_se_a_N"] == pytest.approx(np.sqrt(3.0))
+    assert row["reconciled_se_ratio_a"] == pytest.approx(np.sqrt(3.0) / 2.0)
+    assert row["reconciled_model_se_sampled_a_N"] == pytest.approx(np.sqrt(12.5))   # the NaN trial left out
+    assert row["reconciled_active_fraction_a"] == 1.0 and row["reconciled_active_fraction_b"] == 0.0
+    assert np.isnan(row["reconciled_force_sd_b_N"]) and np.isnan(row["reconciled_se_ratio_b"])
+    assert "reconciled_model_se_sampled_b_N" not in row
