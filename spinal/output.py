@@ -1,8 +1,9 @@
 """Outputs that never lose data: marked output folders, atomic replacement, files overwritten only when ours.
 
 A command that writes a folder writes a marker file (:data:`MARKER`: kind of output, version, the
-command line) into it, and replaces an existing folder only when it holds the marker of the same
-kind (or is empty); anything else is refused with one line. A run writes into a hidden staging
+command line, and the files it wrote) into it, and replaces an existing folder only when it holds
+the marker of the same kind and no file the marker does not list (or is empty); anything else, a
+user's notes or an input kept in an earlier output, is refused with one line. A run writes into a hidden staging
 folder beside the target and swaps it into place only when everything succeeded; a single file is
 written to a temporary name in the same folder and renamed over the old one (``os.replace``). A
 file a command writes is remembered (by content hash, in :data:`WRITTEN` of its folder); an existing
@@ -29,7 +30,7 @@ import numpy as np
 from spinal import __version__
 from spinal.errors import InputError
 
-MARKER = ".spinal-output.json"       # in every output folder: {"kind", "version", "command"}
+MARKER = ".spinal-output.json"       # in every output folder: {"kind", "version", "command", "files"}
 WRITTEN = ".spinal-written.json"     # in a folder holding single output files: {file name: sha256}
 _COMMAND: list[str] = []             # the command line being run (set by spinal.cli.main)
 
@@ -185,14 +186,39 @@ def folder_kind(folder: Path) -> str | None:
     return marker.get("kind") if isinstance(marker, dict) and isinstance(marker.get("kind"), str) else None
 
 
-def write_marker(folder: Path, kind: str) -> None:
-    """The marker of an output folder: what wrote it (kind, spinal version, command line)."""
-    text = json.dumps({"kind": kind, "version": __version__, "command": command_line(kind)}, indent=2) + "\n"
-    (folder / MARKER).write_text(text, encoding="utf-8")
+def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> None:
+    """The marker of an output folder: what wrote it (kind, spinal version, command line) and, for a
+    folder written whole (:func:`staged_folder`), the files it holds (relative POSIX paths)."""
+    marker = {"kind": kind, "version": __version__, "command": command_line(kind)}
+    if files is not None:
+        marker["files"] = files
+    (folder / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
+
+
+def folder_files(folder: Path) -> list[str]:
+    """Every file (and symlink) below ``folder`` but the marker: sorted relative POSIX paths."""
+    found = []
+    for root, dirs, files in os.walk(folder):
+        names = files + [d for d in dirs if (Path(root) / d).is_symlink()]
+        found += [(Path(root) / name).relative_to(folder).as_posix() for name in names]
+    return sorted(f for f in found if f != MARKER)
+
+
+def foreign_files(folder: Path) -> list[str]:
+    """The files of an earlier output folder that its marker does not list (none for a marker
+    without a list: an output written before the list, or a study written in place)."""
+    try:
+        listed = json.loads((folder / MARKER).read_text(encoding="utf-8")).get("files")
+    except (OSError, ValueError, AttributeError):
+        return []
+    if not isinstance(listed, list):
+        return []
+    return sorted(set(folder_files(folder)) - set(listed))
 
 
 def check_replaceable(target: Path, kind: str, option: str = "--out") -> None:
-    """Refuse to replace anything but nothing, an empty folder or an earlier output of the same ``kind``."""
+    """Refuse to replace anything but nothing, an empty folder or an earlier output of the same ``kind``
+    that holds only the files it wrote (:func:`foreign_files`)."""
     if not target.exists() and not target.is_symlink():
         return
     if not target.is_dir():
@@ -202,6 +228,12 @@ def check_replaceable(target: Path, kind: str, option: str = "--out") -> None:
         return
     found = folder_kind(target)
     if found == kind:
+        foreign = foreign_files(target)
+        if foreign:
+            more = f" and {len(foreign) - 3} more" if len(foreign) > 3 else ""
+            raise InputError(target, f"output folder holds files spinal {kind} did not write", key=option,
+                             expected="only an earlier output (move those files, or give a new name); "
+                                      "nothing was written", found=", ".join(foreign[:3]) + more)
         return
     what = f"the output of spinal {found}" if found else f"other files (no {MARKER} of spinal {kind})"
     raise InputError(target, f"output folder holds {what}", key=option,
@@ -276,6 +308,7 @@ def staged_folder(target: str | Path, kind: str) -> Iterator[Path]:
     try:
         write_marker(staging, kind)
         yield staging
+        write_marker(staging, kind, folder_files(staging))
         for root, _, files in os.walk(staging):
             _normal_mode(Path(root), is_dir=True)
             for name in files:

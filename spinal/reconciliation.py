@@ -17,6 +17,7 @@ import pandas as pd
 from geometry.rotations import matrix_to_quaternion
 from solve.chain import ChainResult, CompleteModel
 from solve.reconcile import ReconcileOptions, Reconciliation, reconcile
+from spinal.errors import InputError
 from spinal.output import json_ready
 
 EQUILIBRIUM_TABLES = ("muscle_forces", "muscle_paths", "reactions", "loads", "residuals")
@@ -182,8 +183,12 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
     from spinal.lp_io import step_poses
     from spinal.nodes_io import PRIMARY_FILE, read_primary
 
-    primary = read_primary(Path(nodes_dir) / PRIMARY_FILE)
+    path = Path(nodes_dir) / PRIMARY_FILE
+    primary = read_primary(path)
     steps = sorted(set(int(s) for s in primary["step"]))
+    if len(steps) < 2:
+        raise InputError(path, "no final posture to reconcile", column="step",
+                         expected="step 0 (the upright) and at least one step more", found=f"only step {steps[0]}")
     poses = [step_poses(primary, s, bodies) for s in steps]
     return (np.stack([p for p, _ in poses]), quaternion_to_matrix(np.stack([q for _, q in poses])),
             step_covariance(primary, steps[0], bodies))
@@ -295,7 +300,6 @@ def final_readings(path, subject, label: str):
     its sacrum and pelvis landmarks into the upright frame (as ``spinal nodes`` registers its poses),
     with the registration's common error: geometry.nodes.RegisteredReadings."""
     from geometry.nodes import NodeInputError, body_model, upright_frame_readings
-    from spinal.errors import InputError
     from spinal.landmarks_io import read_landmarks, readings_error
 
     readings = read_landmarks(path, list(subject.landmarks["landmark"]))
@@ -304,14 +308,36 @@ def final_readings(path, subject, label: str):
                          expected="one of " + ", ".join(readings.postures), found=label)
     k = readings.postures.index(label)
     bodies = body_model(subject.bodies, subject.landmarks)
+    ground = bodies.ground[bodies.landmark_body]
+    read = np.isfinite(readings.measured[k]).all(axis=1)
+    if not read[~ground].any():
+        raise readings_error(readings, k, None, "landmark", f"posture {label!r} has nothing to reconcile",
+                             expected="at least one read landmark off the sacrum and pelvis",
+                             found="only sacrum and pelvis landmarks")
     try:
         return upright_frame_readings(bodies, readings.measured[k], readings.covariance[k])
     except NodeInputError:
-        ground = bodies.ground[bodies.landmark_body]
-        read = int(np.isfinite(readings.measured[k][ground]).all(axis=1).sum())
         raise readings_error(readings, k, None, "landmark", f"posture {label!r} cannot be registered to the "
                              "upright frame on its sacrum and pelvis landmarks", expected="at least 3 read",
-                             found=read) from None
+                             found=int(read[ground].sum())) from None
+
+
+def check_final_label(nodes_dir, final: str) -> None:
+    """InputError when ``--final`` is not the nodes' final posture: the posture of the last step that
+    their registration.csv names (only the upright's there: any other label); silent without the file."""
+    from spinal.nodes_io import REGISTRATION_FILE, read_registration
+
+    path = Path(nodes_dir) / REGISTRATION_FILE
+    table = read_registration(path) if path.exists() else None
+    if table is None or not len(table):
+        return
+    step = dict(zip(table["posture"], table["step"].astype(int)))
+    last = max(step.values())
+    if step.get(final, last) != last or (last > 0 and final not in step):
+        named = ", ".join(p for p, k in step.items() if k == last)
+        raise InputError(path, "--final is not the node sets' final posture", column="posture",
+                         expected=f"{named} (step {last}, the last)" if last > 0 else "a posture after step 0",
+                         found=f"{final} (step {step[final]})" if final in step else final)
 
 
 def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, config=None, gross_error_sd=None,
@@ -319,7 +345,7 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     """``spinal reconcile``: read, reconcile, write ``out`` atomically; returns the summary numbers."""
     from solve.chain import ChainSettings
     from spinal.config import chain_settings, load_config
-    from spinal.output import staged_folder
+    from spinal.output import check_not_inside, check_output_folder, staged_folder
     from spinal.subject import load_subject
 
     subject = load_subject(subject_dir)
@@ -327,7 +353,11 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     settings = chain_settings(run_config) if run_config else ChainSettings()
     options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
                                 se_samples)
+    check_output_folder(out, "reconcile")                    # before the work: a refused --out costs nothing
+    check_not_inside(out, {"NODES_DIR": nodes_dir, "LANDMARKS.csv": landmarks_path, "--subject": subject_dir}
+                     | ({"--config": config} if config else {}))
     positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
+    check_final_label(nodes_dir, final)
     errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance, list(subject.bodies["body"]))
     readings = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)

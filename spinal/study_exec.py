@@ -95,9 +95,13 @@ def check_folder(folder: Path, plan: StudyPlan) -> None:
         if earlier != asdict(plan) | {"sigmas_mm": list(plan.sigmas_mm)}:
             differs = [k for k in earlier if earlier.get(k) != (list(plan.sigmas_mm) if k == "sigmas_mm"
                                                                 else asdict(plan).get(k))]
+            # "config" is a content hash of everything else that decides the results
+            inputs = (" (config: the configuration file and its content, the subject's files, --truth, "
+                      "--final-step, --tolerance and the reconciliation's options: --max-iterations, "
+                      "--gross-error-sd, --se-samples, [reconcile])" if "config" in differs else "")
             raise InputError(manifest, "the output folder holds a different study", key=",".join(differs),
-                             expected="the same sigmas, trials, seed, noise, config and --reconcile, "
-                                      "or a new --out folder")
+                             expected="the same sigmas, trials, seed, noise, config and --reconcile" + inputs
+                                      + ", or a new --out folder")
         return
     claim_folder(folder, "study")
     (folder / "parts").mkdir(exist_ok=True)

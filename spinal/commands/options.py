@@ -24,3 +24,9 @@ def output_file(path: str | Path, expected: str, option: str = "-o/--out") -> Pa
     if not path.parent.is_dir():
         raise InputError(path, "output folder does not exist", key=option)
     return path
+
+
+def check_se_samples(value: int | None) -> None:
+    """``--se-samples``: one draw has no spread (the range 0..max is the parser's, spinal.bounds)."""
+    if value == 1:
+        raise InputError(None, "one draw has no spread", key="--se-samples", expected="0 or a count >= 2", found=value)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from spinal.commands.options import add_out
+from spinal.commands.options import add_out, check_se_samples
 
 
 def register(subparsers) -> None:
@@ -39,6 +39,7 @@ def run(args) -> int:
     """Entry point of ``spinal reconcile``."""
     from spinal.reconciliation import reconcile_stage
 
+    check_se_samples(args.se_samples)
     numbers = reconcile_stage(args.nodes, args.landmarks, args.subject, args.final, args.out, config=args.config,
                               gross_error_sd=args.gross_error_sd, max_iterations=args.max_iterations,
                               se_samples=args.se_samples)

@@ -49,4 +49,9 @@ def run(args) -> int:
     print(f"done in {numbers['elapsed_s']:.1f} s: tables, figures and summary.json in {out}/")
     if not args.no_record:
         print(f"recording: {out / 'recording.rrd'}  (open it with: spinal view {out / 'recording.rrd'})")
+    reconciled = numbers.get("reconcile")
+    if reconciled is not None and reconciled["status"] != "converged":      # a result, as `spinal reconcile` says
+        print(f"spinal run: the reconciliation did not converge ({reconciled['status']}: {reconciled['message']}); "
+              f"status and last iterate in {out / 'reconciled'}/", file=sys.stderr)
+        return 1
     return 0

@@ -16,7 +16,7 @@ import types
 from pathlib import Path
 
 from spinal import bounds
-from spinal.commands.options import add_out
+from spinal.commands.options import add_out, check_se_samples
 from spinal.errors import InputError
 from spinal.output import check_output_folder
 from spinal.study_exec import read_state
@@ -105,9 +105,7 @@ def check_options(args) -> None:
         if getattr(args, dest) is not None and not args.reconcile:
             raise InputError(None, "option without --reconcile", key=option, expected="also --reconcile",
                              found=getattr(args, dest))
-    if args.se_samples == 1:                                             # an SD needs two draws
-        raise InputError(None, "one draw has no spread", key="--se-samples", expected="0 or a count >= 2",
-                         found=args.se_samples)
+    check_se_samples(args.se_samples)
     if args.out.exists() and not args.out.is_dir():
         raise InputError(args.out, "not a folder", key="--out", expected="a study folder")
     check_output_folder(args.out, "study")

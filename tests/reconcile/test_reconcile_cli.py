@@ -355,3 +355,76 @@ def test_summary_lines_show_a_rounded_zero_without_a_sign_and_a_missing_number_a
     assert lines[1] == "reconcile: forces: the closing LP (exact equations)"
     assert lines[2].split()[2] == "0.0" and "-0.0" not in lines[2]
     assert "+- 1.2 N (slack LP 563.8 N)" in lines[2]
+
+
+def _one_line_error(capsys, code, *words):
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in err, (word, err)
+
+
+def test_the_upright_label_as_final_is_one_line_error(exact, tmp_path, capsys):
+    """--final names the readings; the node sets' registration.csv names the posture of each step."""
+    args = _reconcile_args(exact / "nodes", exact / "landmarks.csv", tmp_path / "out")
+    args[args.index("--final") + 1] = "small.0"
+    _one_line_error(capsys, main(args), "registration.csv", "'posture'", "small.1 (step 1, the last)",
+                    "small.0 (step 0)")
+    assert not (tmp_path / "out").exists()
+
+
+def test_node_sets_of_another_final_posture_are_one_line_error(exact, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    registration = pd.read_csv(tmp_path / "nodes" / "registration.csv")
+    registration["posture"] = registration["posture"].replace({"small.1": "other.1"})
+    registration.to_csv(tmp_path / "nodes" / "registration.csv", index=False, float_format="%.17g")
+    code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
+    _one_line_error(capsys, code, "registration.csv", "other.1 (step 1, the last)", "found 'small.1'")
+
+
+def test_node_sets_without_a_final_step_are_one_line_error(exact, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    primary = pd.read_csv(tmp_path / "nodes" / "primary.csv")
+    primary[primary["step"] == 0].to_csv(tmp_path / "nodes" / "primary.csv", index=False, float_format="%.17g")
+    code = main(_reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out"))
+    _one_line_error(capsys, code, "primary.csv", "'step'", "only step 0")
+
+
+def test_a_final_posture_of_sacrum_and_pelvis_only_is_one_line_error(exact, tmp_path, capsys):
+    frame = pd.read_csv(exact / "landmarks.csv")
+    moving = ~frame["landmark"].str.startswith(("sacrum.", "pelvis.")) & (frame["posture"] == "small.1")
+    frame[~moving].to_csv(tmp_path / "landmarks.csv", index=False, float_format="%.17g")
+    code = main(_reconcile_args(exact / "nodes", tmp_path / "landmarks.csv", tmp_path / "out"))
+    _one_line_error(capsys, code, "landmarks.csv", "small.1", "nothing to reconcile", "row")
+
+
+def test_one_se_sample_is_one_line_error_before_the_work(exact, tmp_path, capsys):
+    args = _reconcile_args(exact / "nodes", exact / "landmarks.csv", tmp_path / "out")
+    args[args.index("--se-samples") + 1] = "1"
+    _one_line_error(capsys, main(args), "--se-samples", "0 or a count >= 2")
+
+
+def test_an_input_inside_the_earlier_output_is_refused_and_kept(exact, tmp_path, capsys):
+    """Replacing the folder would delete the landmarks file the user keeps in it."""
+    out = tmp_path / "out"
+    assert main(_reconcile_args(exact / "nodes", exact / "landmarks.csv", out)) == 0
+    kept = out / "landmarks.csv"
+    kept.write_bytes((exact / "landmarks.csv").read_bytes())
+    before = sorted(p.name for p in out.iterdir())
+    capsys.readouterr()
+    _one_line_error(capsys, main(_reconcile_args(exact / "nodes", kept, out)), "--out", "landmarks.csv")
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+def test_run_whose_reconciliation_does_not_converge_exits_1_with_a_line_on_stderr(tmp_path, capsys):
+    (tmp_path / "run.toml").write_text(small_config_text() + "\n[reconcile]\nenabled = true\nse_samples = 0\n"
+                                       "max_iterations = 1\n")
+    assert main(["run", str(tmp_path / "run.toml"), "-o", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert any("reconciliation did not converge (max_iterations" in line for line in err), err
+    block = json.loads((tmp_path / "out" / "summary.json").read_text())["reconcile"]
+    assert block["status"] == "max_iterations"

@@ -87,3 +87,40 @@ def test_staged_folder_refuses_a_folder_that_is_not_an_earlier_output(tmp_path):
         with staged_folder(afile, "run"):
             pass
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.txt", "data"]
+
+
+def test_an_earlier_output_holding_files_it_did_not_write_is_refused_and_kept(tmp_path):
+    """A user's notes, or an input kept in an earlier output, would go with the folder it replaces."""
+    import json
+
+    target = tmp_path / "out"
+    with staged_folder(target, "test") as stage:
+        (stage / "sub").mkdir()
+        (stage / "sub" / "table.csv").write_text("ours")
+    marker = json.loads((target / ".spinal-output.json").read_text())
+    assert marker["kind"] == "test" and marker["files"] == ["sub/table.csv"]
+    (target / "notes.txt").write_text("precious")
+    (target / "sub" / "landmarks.csv").write_text("input")
+    with pytest.raises(InputError, match="did not write") as caught:
+        with staged_folder(target, "test"):
+            raise AssertionError("not reached: refused before the work")
+    assert "notes.txt" in str(caught.value) and "sub/landmarks.csv" in str(caught.value)
+    assert (target / "notes.txt").read_text() == "precious" and (target / "sub" / "table.csv").read_text() == "ours"
+    (target / "notes.txt").unlink()
+    (target / "sub" / "landmarks.csv").unlink()
+    with staged_folder(target, "test") as stage:                  # only its own files: replaced
+        (stage / "new.txt").write_text("new")
+    assert sorted(p.name for p in target.iterdir()) == [".spinal-output.json", "new.txt"]
+
+
+def test_an_output_whose_marker_lists_no_files_is_replaced_as_before(tmp_path):
+    """Outputs written before the marker listed its files (and studies, written in place) carry no list."""
+    from spinal.output import write_marker
+
+    target = tmp_path / "out"
+    target.mkdir()
+    write_marker(target, "test")
+    (target / "table.csv").write_text("old")
+    with staged_folder(target, "test") as stage:
+        (stage / "table.csv").write_text("new")
+    assert (target / "table.csv").read_text() == "new"
