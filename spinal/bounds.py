@@ -42,6 +42,8 @@ MAX_ITERATIONS = 100_000       # SQP steps of one reconciliation (a converging o
 MAX_SE_SAMPLES = 10000          # perturbed-data reconciliations for the group-force SEs (about 0.4-1 s each)
 MIN_SE_DRAW_SCALE, MAX_SE_DRAW_SCALE = DRAW_SCALE_RANGE   # their draws' multiple of the measurements' SD
 MAX_GROSS_ERROR_SD = 1000.0    # gross-error threshold of a normalised adjustment, SD (default 4)
+MAX_BAR_ROUNDS = 1000          # rounds of "bars held, then the tension-only rule" (default 20)
+MAX_RECONCILE_TOL = 0.1        # largest missing wrench at the end, of the largest load (default 1e-8)
 WORKERS_PER_CORE = 4           # --workers at most this multiple of the machine's cores
 
 

@@ -101,7 +101,10 @@ MAX_STEPS = bounds.MAX_STEPS
 MAXIMUM = {("geometry", "steps"): MAX_STEPS, ("loads", "dead_load_N"): bounds.FORCE_N,
            ("lp", "reaction_weight"): bounds.OBJECTIVE_WEIGHT, ("lp", "moment_weight_upright"): bounds.OBJECTIVE_WEIGHT,
            ("lp", "moment_weight_flexed"): bounds.OBJECTIVE_WEIGHT, ("lp", "slack_weight"): bounds.OBJECTIVE_WEIGHT,
-           ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES, ("reconcile", "se_draw_scale"): bounds.MAX_SE_DRAW_SCALE}
+           ("reconcile", "se_samples"): bounds.MAX_SE_SAMPLES, ("reconcile", "se_draw_scale"): bounds.MAX_SE_DRAW_SCALE,
+           ("reconcile", "max_iterations"): bounds.MAX_ITERATIONS, ("reconcile", "gross_error_sd"):
+           bounds.MAX_GROSS_ERROR_SD, ("reconcile", "bar_rounds"): bounds.MAX_BAR_ROUNDS,
+           ("reconcile", "tol"): bounds.MAX_RECONCILE_TOL, ("reconcile", "se_seed"): 2**63 - 1}
 MINIMUM = {("reconcile", "se_draw_scale"): bounds.MIN_SE_DRAW_SCALE}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 

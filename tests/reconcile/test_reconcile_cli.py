@@ -159,6 +159,12 @@ def test_config_section_is_validated(tmp_path):
         (tmp_path / "bad4.toml").write_text(text + f"\n[reconcile]\nse_draw_scale = {value}\n")
         with pytest.raises(InputError, match=f"reconcile.se_draw_scale.*{problem}|{problem}.*reconcile.se_draw_scale"):
             load_config(tmp_path / "bad4.toml")
+    # the command line's limits hold in the file too
+    for key, value in (("max_iterations", "1000000000000"), ("gross_error_sd", "1e308"), ("tol", "1e30"),
+                       ("bar_rounds", "1000000000"), ("se_seed", "100000000000000000000")):
+        (tmp_path / "bad5.toml").write_text(text + f"\n[reconcile]\n{key} = {value}\n")
+        with pytest.raises(InputError, match=f"reconcile.{key}.*out of range: expected at most"):
+            load_config(tmp_path / "bad5.toml")
 
 
 def moved_rigidly(frame: pd.DataFrame, posture: str, degrees=(1.0, 0.5, -0.7), shift_mm=(3.0, -2.0, 4.0)
