@@ -183,6 +183,8 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
     from spinal.lp_io import step_poses
     from spinal.nodes_io import PRIMARY_FILE, read_primary
 
+    if Path(nodes_dir).is_file():
+        raise InputError(nodes_dir, "not a folder", expected="the output folder of spinal nodes (primary.csv in it)")
     path = Path(nodes_dir) / PRIMARY_FILE
     primary = read_primary(path)
     steps = sorted(set(int(s) for s in primary["step"]))
@@ -314,6 +316,15 @@ def final_readings(path, subject, label: str):
         raise readings_error(readings, k, None, "landmark", f"posture {label!r} has nothing to reconcile",
                              expected="at least one read landmark off the sacrum and pelvis",
                              found="only sacrum and pelvis landmarks")
+    unseen = [name for b, name in enumerate(bodies.bodies)
+              if not bodies.ground[b] and not read[bodies.landmark_body == b].any()]
+    if unseen:
+        import warnings
+
+        from spinal.errors import InputWarning
+        warnings.warn(f"{path}: posture {label!r} reads no landmark of {len(unseen)} bodies ({', '.join(unseen[:4])}"
+                      f"{', ...' if len(unseen) > 4 else ''}): the equilibrium alone places them", InputWarning,
+                      stacklevel=2)
     try:
         return upright_frame_readings(bodies, readings.measured[k], readings.covariance[k])
     except NodeInputError:

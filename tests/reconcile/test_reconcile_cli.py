@@ -434,3 +434,17 @@ def test_run_whose_reconciliation_does_not_converge_exits_1_with_a_line_on_stder
     assert any("reconciliation did not converge (max_iterations" in line for line in err), err
     block = json.loads((tmp_path / "out" / "summary.json").read_text())["reconcile"]
     assert block["status"] == "max_iterations"
+
+
+def test_node_sets_that_are_a_file_are_one_line_error(exact, tmp_path, capsys):
+    code = main(_reconcile_args(exact / "landmarks.csv", exact / "landmarks.csv", tmp_path / "out"))
+    _one_line_error(capsys, code, "landmarks.csv", "not a folder", "spinal nodes")
+
+
+def test_bodies_without_a_final_landmark_are_named_in_a_warning(exact, tmp_path, capsys):
+    frame = pd.read_csv(exact / "landmarks.csv")
+    unread = frame["landmark"].str.startswith(("T3.", "T4.")) & (frame["posture"] == "small.1")
+    frame[~unread].to_csv(tmp_path / "landmarks.csv", index=False, float_format="%.17g")
+    assert main(_reconcile_args(exact / "nodes", tmp_path / "landmarks.csv", tmp_path / "out")) == 0
+    err = capsys.readouterr().err
+    assert "warning" in err and "no landmark of 2 bodies (T3, T4)" in err and "equilibrium alone" in err
