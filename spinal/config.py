@@ -109,6 +109,11 @@ MINIMUM = {("reconcile", "se_draw_scale"): bounds.MIN_SE_DRAW_SCALE}
 CHOICES = {("lp", "criterion"): CRITERIA, ("stereo", "y_parallax"): PARALLAX_ACTIONS}
 
 
+def _bound_text(bound) -> str:
+    """A bound as written: an integer in full (2**63 - 1, not 9.22337e+18), a float by ``:g``."""
+    return str(bound) if isinstance(bound, int) else f"{bound:g}"
+
+
 def _typed(path: Path, section: str, name: str, value, kind: str):
     """Check one value's type ('int', 'float', 'str' or a path key); returns it converted."""
     key = f"{section}.{name}"
@@ -150,7 +155,8 @@ def _check_range(path: Path, section: str, name: str, value) -> None:
     if (section, name) in POSITIVE and not value > 0:
         raise InputError(path, "out of range", key=key, expected="a value > 0", found=value)
     if (section, name) in MAXIMUM and value > MAXIMUM[(section, name)]:
-        raise InputError(path, "out of range", key=key, expected=f"at most {MAXIMUM[(section, name)]:g}", found=value)
+        raise InputError(path, "out of range", key=key, expected=f"at most {_bound_text(MAXIMUM[(section, name)])}",
+                         found=value)
     if (section, name) in MINIMUM and not value >= MINIMUM[(section, name)]:
         raise InputError(path, "out of range", key=key, expected=f"at least {MINIMUM[(section, name)]:g}", found=value)
     if (section, name) in NON_NEGATIVE and not value >= 0:

@@ -195,25 +195,38 @@ def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> Non
     (folder / MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
 
 
+LITTER = (".DS_Store", "Thumbs.db", "desktop.ini")    # what file browsers leave in any folder (and "._*")
+
+
 def folder_files(folder: Path) -> list[str]:
-    """Every file (and symlink) below ``folder`` but the marker: sorted relative POSIX paths."""
+    """Every file (and symlink) below ``folder`` but the marker, the written-files table and file
+    browsers' litter: sorted relative POSIX paths."""
     found = []
     for root, dirs, files in os.walk(folder):
         names = files + [d for d in dirs if (Path(root) / d).is_symlink()]
-        found += [(Path(root) / name).relative_to(folder).as_posix() for name in names]
-    return sorted(f for f in found if f != MARKER)
+        found += [(Path(root) / name).relative_to(folder).as_posix() for name in names
+                  if name not in (MARKER, WRITTEN) + LITTER and not name.startswith("._")]
+    return sorted(found)
 
 
 def foreign_files(folder: Path) -> list[str]:
-    """The files of an earlier output folder that its marker does not list (none for a marker
-    without a list: an output written before the list, or a study written in place)."""
+    """The files of an earlier output folder that spinal did not write: neither listed by its marker
+    nor a single output file written into it since, unchanged (``--record`` inside ``--out``: the
+    :data:`WRITTEN` table beside it). None for a marker without a list (an output written before the
+    list, or a study written in place)."""
     try:
         listed = json.loads((folder / MARKER).read_text(encoding="utf-8")).get("files")
     except (OSError, ValueError, AttributeError):
         return []
     if not isinstance(listed, list):
         return []
-    return sorted(set(folder_files(folder)) - set(listed))
+    unlisted = sorted(set(folder_files(folder)) - set(listed))
+    return [name for name in unlisted if not _written_unchanged(folder / name)]
+
+
+def _written_unchanged(path: Path) -> bool:
+    """Whether spinal wrote this single output file (its folder's WRITTEN table) and it is unchanged."""
+    return path.is_file() and not path.is_symlink() and _written(path.parent).get(path.name) == _digest(path)
 
 
 def check_replaceable(target: Path, kind: str, option: str = "--out") -> None:
@@ -250,13 +263,17 @@ def check_output_folder(target: str | Path, kind: str, option: str = "--out") ->
 
 
 def check_not_inside(target: str | Path, inputs: dict) -> None:
-    """Refuse an output folder that is one of the inputs (option -> path) or lies inside an input folder."""
+    """Refuse an output folder that is one of the inputs (option -> path), lies inside an input folder
+    or holds an input (replacing it would delete that input)."""
     target = Path(os.path.realpath(target))         # realpath: a symlink loop is the reader's to report
     for option, source in inputs.items():
         source = Path(os.path.realpath(source))
         if target == source or target.is_relative_to(source):
             raise InputError(target, "output folder inside an input", key="--out",
                              expected=f"a folder outside {source} ({option}); nothing was written")
+        if source.is_relative_to(target):
+            raise InputError(target, "output folder holds an input, which replacing it would delete", key="--out",
+                             expected=f"a folder that does not hold {source} ({option}); nothing was written")
 
 
 def claim_folder(target: str | Path, kind: str) -> Path:

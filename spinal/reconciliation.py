@@ -184,7 +184,8 @@ def nodes_poses(nodes_dir: str | Path, bodies: pd.DataFrame) -> tuple[np.ndarray
     from spinal.nodes_io import PRIMARY_FILE, read_primary
 
     if Path(nodes_dir).is_file():
-        raise InputError(nodes_dir, "not a folder", expected="the output folder of spinal nodes (primary.csv in it)")
+        raise InputError(nodes_dir, "not a folder", key="NODES_DIR",
+                         expected="the output folder of spinal nodes (primary.csv in it)")
     path = Path(nodes_dir) / PRIMARY_FILE
     primary = read_primary(path)
     steps = sorted(set(int(s) for s in primary["step"]))
@@ -335,20 +336,24 @@ def final_readings(path, subject, label: str):
 
 def check_final_label(nodes_dir, final: str) -> None:
     """InputError when ``--final`` is not the nodes' final posture: the posture of the last step that
-    their registration.csv names (only the upright's there: any other label); silent without the file."""
+    their registration.csv names (with only the upright's there, any label but the upright's passes);
+    silent without the file."""
     from spinal.nodes_io import REGISTRATION_FILE, read_registration
+    from spinal.tables import row_error
 
     path = Path(nodes_dir) / REGISTRATION_FILE
     table = read_registration(path) if path.exists() else None
     if table is None or not len(table):
         return
-    step = dict(zip(table["posture"], table["step"].astype(int)))
-    last = max(step.values())
-    if step.get(final, last) != last or (last > 0 and final not in step):
-        named = ", ".join(p for p, k in step.items() if k == last)
-        raise InputError(path, "--final is not the node sets' final posture", column="posture",
-                         expected=f"{named} (step {last}, the last)" if last > 0 else "a posture after step 0",
-                         found=f"{final} (step {step[final]})" if final in step else final)
+    steps = table["step"].astype(int).to_numpy()
+    last = int(steps.max())
+    rows = np.flatnonzero((table["posture"] == final).to_numpy())
+    if (last > 0 and (not len(rows) or steps[rows[0]] != last)) or (last == 0 and len(rows)):
+        index = int(rows[0]) if len(rows) else int(np.argmax(steps))
+        named = ", ".join(table["posture"][steps == last])
+        raise row_error(table, index, "posture", "--final is not the node sets' final posture",
+                        expected=f"{named} (step {last}, the last)" if last > 0 else "a posture after step 0",
+                        found=f"{final} (step {steps[rows[0]]})" if len(rows) else final)
 
 
 def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, config=None, gross_error_sd=None,

@@ -85,6 +85,10 @@ def run(args) -> int:
     if args.mps and not str(args.mps).lower().endswith(".mps"):
         raise InputError(None, "MPS file name", key="--mps", expected="a name ending .mps", found=args.mps)
     check_output_folder(args.out, "equilibrium", "--out")
+    if args.mps and Path(args.mps).resolve().is_relative_to(Path(args.out).resolve()):
+        # written during the solve, it would go with the folder that the outputs replace
+        raise InputError(None, "MPS file inside the output folder", key="--mps",
+                         expected=f"a path outside --out ({args.out}), which is replaced whole", found=args.mps)
     result, known = solve_posture(subject, args.nodes, args.step, options, dead_load_N=args.dead_load_N,
                                   appliances=args.appliances, known=args.known_reactions,
                                   change=args.reaction_change, iis=args.iis, mps=args.mps)

@@ -18,7 +18,8 @@ def register(subparsers) -> None:
                     "reconstruction (mm), node sets, upright LP, structural analysis, deformed-posture LP with "
                     "known reactions and slack (N, N mm). Writes the stage tables (CSV), summary.json, both LPs "
                     "as MPS, figures (PNG), run.log and recording.rrd into DIR, atomically: a failed run leaves "
-                    "an earlier DIR as it was.")
+                    "an earlier DIR as it was. Exit status 0; 1 when [reconcile] is enabled and the "
+                    "reconciliation does not converge (its status in DIR/reconciled/); 2 bad input.")
     parser.add_argument("config", metavar="CONFIG.toml",
                         help="run configuration (units in every key; see sample_data/boy11/run.toml)")
     add_out(parser, "DIR", "output folder, replaced only when the whole run succeeds, and only when it is new, "

@@ -156,25 +156,37 @@ def se_calibration_lines(summary: pd.DataFrame) -> list[str]:
     """Per sigma and group: the spread of the reconciled force over the converged trials against the
     model SE (root mean square of the trials' SEs), linearised and, with ``--se-samples``, sampled."""
     head = "reconciled_force_sd_"
-    groups = [c[len(head):-len("_N")] for c in summary.columns if c.startswith(head)]
+    groups = [c[len(head):-len("_N")] for c in summary.columns if c.startswith(head) and c.endswith("_N")]
     sampled = any(c.startswith("reconciled_model_se_sampled_") for c in summary.columns)
     lines = ["### Group-force SEs against the spread of the trials", "",
-             "Per sigma and group: the SD of the reconciled group force over the converged trials (the Monte "
-             "Carlo spread) and the model SE, the root mean square of the trials' own SEs (Morris, White & "
-             "Crowther 2019), with its ratio to the SD (1: calibrated; the acceptance of docs/reconcile.md asks "
-             "for 0.75-1.25). The linearised SEs overstate the spread where the forces are conic in the posture; "
-             + ("the sampled ones are the reconciliations' own SEs (`--se-samples`)." if sampled else
-                "run with `--se-samples N` for the sampled SEs, the ones `spinal reconcile` reports."), "",
-             "| sigma mm | group | carries force in | SD (N) | linearised model SE (N), / SD |"
-             + (" sampled model SE (N), / SD |" if sampled else ""),
-             "|---|---|---|---|---|" + ("---|" if sampled else "")]
+             "Per sigma and group: the SD of the reconciled group force over the n converged trials (the Monte "
+             "Carlo spread, with the 95 % interval of a normal SD: too narrow for a group that is zero in most "
+             "trials) and the model SE, the root mean square of the trials' own SEs (Morris, White & Crowther "
+             "2019), over the SD with the interval that the SD's gives (1: calibrated; docs/reconcile.md asks "
+             "for 0.75-1.25). The linearised SEs overstate the spread where the forces are conic in the "
+             "posture; " + ("the sampled ones are the reconciliations' own SEs (`--se-samples`)." if sampled else
+                            "run with `--se-samples N` for the sampled SEs, the ones `spinal reconcile` reports."),
+             "", "| sigma mm | n | group | carries force in | SD (N) [95 %] | linearised model SE (N), / SD [95 %] |"
+             + (" sampled model SE (N), / SD [95 %] |" if sampled else ""),
+             "|---|---|---|---|---|---|" + ("---|" if sampled else "")]
     for _, r in summary.iterrows():
         for g in groups:
-            cells = [f"{r[f'reconciled_model_se_{kind}{g}_N']:.3g}, {_ratio(r[f'reconciled_se_{kind}ratio_{g}'])}"
+            sd, low, high = (r.get(head + g + suffix, math.nan) for suffix in ("_N", "_N_low", "_N_high"))
+            cells = [f"{r[f'reconciled_model_se_{kind}{g}_N']:.3g}, "
+                     + _interval(r[f'reconciled_se_{kind}ratio_{g}'], r[f'reconciled_model_se_{kind}{g}_N'] / high,
+                                 r[f'reconciled_model_se_{kind}{g}_N'] / low)
                      for kind in ("", "sampled_")[:1 + sampled]]
-            lines.append(f"| {r.sigma_mm:g} | {g} | {r[f'reconciled_active_fraction_{g}']:.2f} of the trials | "
-                         f"{_ratio(r[head + g + '_N'], '.3g')} | " + " | ".join(cells) + " |")
-    return lines + ["", "-: no spread to compare (the group carries force in fewer than 1 % of the trials).", ""]
+            lines.append(f"| {r.sigma_mm:g} | {int(r.reconciled_se_trials)} | {g} | "
+                         f"{_ratio(r[f'reconciled_active_fraction_{g}'])} of the trials | "
+                         f"{_interval(sd, low, high, '.3g')} | " + " | ".join(cells) + " |")
+    return lines + ["", "-: no spread to compare (fewer than two converged trials, or the group carries force in "
+                        "fewer than 1 % of them).", ""]
+
+
+def _interval(value: float, low: float, high: float, spec: str = ".2f") -> str:
+    if not np.isfinite(value):
+        return "-"
+    return f"{value:{spec}} [{low:{spec}}, {high:{spec}}]"
 
 
 def _ratio(value: float, spec: str = ".2f") -> str:

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pandas as pd
+from scipy.stats import chi2
 
 from solve.reconcile_stats import ACTIVE_FORCE_N
 from spinal.study.reconciled import P_LEVEL
@@ -115,27 +116,36 @@ def se_calibration(converged: pd.DataFrame) -> dict:
     """The reconciliation's group-force SEs against the spread of its forces over the converged
     trials of one sigma (the Monte Carlo SD, ddof 1).
 
-    Per group: ``reconciled_force_sd_<group>_N``; the model SE, the root mean square of the trials'
-    SEs (Morris, White & Crowther, *Stat. Med.* 38, 2019; the mean of the SEs would be biased low for
-    a group that is zero in most draws, docs/reconcile.md), ``reconciled_model_se_<group>_N`` of the
-    linearised SEs and, where the study sampled them (``--se-samples``),
-    ``reconciled_model_se_sampled_<group>_N``; and each over the SD, ``reconciled_se_ratio_<group>``
-    and ``reconciled_se_sampled_ratio_<group>``. ``reconciled_active_fraction_<group>``: the fraction
-    of the trials in which the group carries force; below RARE_FRACTION the few trials that use it
-    set the SD, and the ratios are NaN (as with fewer than two trials or no spread).
+    Per group: ``reconciled_force_sd_<group>_N`` with its 95 % interval (``_low``, ``_high``; the
+    chi-square interval of a normal SD, too narrow for a group that is zero in most trials); the
+    model SE, the root mean square of the trials' SEs (Morris, White & Crowther, *Stat. Med.* 38,
+    2019; the mean of the SEs would be biased low for a group that is zero in most draws,
+    docs/reconcile.md), ``reconciled_model_se_<group>_N`` of the linearised SEs and, where the
+    study sampled them (``--se-samples``), ``reconciled_model_se_sampled_<group>_N`` (over the
+    trials with a sampled SE, ``reconciled_se_sampled_trials``: at least two draws converged); each
+    over the SD, ``reconciled_se_ratio_<group>`` and ``reconciled_se_sampled_ratio_<group>``; and
+    ``reconciled_active_fraction_<group>``, the fraction of the trials in which the group carries
+    force. Below RARE_FRACTION (whatever the truth's force) the few trials that use the group set
+    the SD, and the SD and the ratios are NaN, as with fewer than two trials or no spread.
     """
-    row = {}
+    n = len(converged)
+    row = {f"{RECONCILED}se_trials": n}
     for g in group_names(converged, RECONCILED):
         forces = converged[f"{RECONCILED}force_{g}_N"]
-        active = float(np.mean(forces > ACTIVE_FORCE_N)) if len(forces) else math.nan
-        sd = float(forces.std(ddof=1)) if len(forces) > 1 and active >= RARE_FRACTION else math.nan
+        active = float(np.mean(forces > ACTIVE_FORCE_N)) if n else math.nan
+        sd = float(forces.std(ddof=1)) if n > 1 and active >= RARE_FRACTION else math.nan
         row[f"{RECONCILED}force_sd_{g}_N"] = sd
+        if n > 1:                                   # the chi-square interval of a normal SD
+            row[f"{RECONCILED}force_sd_{g}_N_low"] = sd * math.sqrt((n - 1) / chi2.ppf(0.975, n - 1))
+            row[f"{RECONCILED}force_sd_{g}_N_high"] = sd * math.sqrt((n - 1) / chi2.ppf(0.025, n - 1))
         row[f"{RECONCILED}active_fraction_{g}"] = active
         for kind in ("", "sampled_"):
             column = f"{RECONCILED}se_{kind}{g}_N"
             if column not in converged.columns:
                 continue
             se = converged[column].dropna()           # sampled: NaN where fewer than two draws converged
+            if kind:
+                row[f"{RECONCILED}se_sampled_trials"] = len(se)
             model_se = float(np.sqrt(np.mean(se ** 2))) if len(se) else math.nan
             row[f"{RECONCILED}model_se_{kind}{g}_N"] = model_se
             row[f"{RECONCILED}se_{kind}ratio_{g}"] = model_se / sd if sd > 0 else math.nan

@@ -350,7 +350,7 @@ def trial_chunk(spec: StudySpec, sigma_mm: float, trials, seeds) -> list[dict]:
 def trial_se_seed(options, seed: np.random.SeedSequence) -> int:
     """The seed of one trial's SE draws: a function of the trial's own seed and ``[reconcile] se_seed``,
     so that the draws' errors are independent from trial to trial (and of the trial's noise)."""
-    return int(np.random.SeedSequence([options.se_seed, *seed.generate_state(4)]).generate_state(1)[0])
+    return int(np.random.SeedSequence([options.se_seed, *seed.generate_state(4)]).generate_state(1, np.uint64)[0])
 
 
 def reconciled_metrics(ctx: TrialContext, positions, rotations, measured, covariance, upright_covariance,

@@ -61,6 +61,7 @@ OPTION_CASES = {
     "step_not_in_posture": ["--step", "9"],
     "reaction_weight_without_schedule": ["--reaction-weight", "3"],
     "mps_wrong_extension": ["--mps", "model.txt"],
+    "mps_inside_the_output_folder": ["--mps", "out/model.mps"],   # it would go with the replaced folder
     "known_reactions_unknown_joint": ["--known-reactions", "unknown_joint"],
     "known_reactions_missing_column": ["--known-reactions", "missing_column"],
 }
@@ -82,6 +83,8 @@ def test_bad_option(tmp_path, capsys, name):
     if extra[0] == "--mps":
         extra[1] = str(tmp_path / extra[1])
     out = tmp_path / "out"
+    if "out/" in extra[-1]:
+        out.mkdir()
     args = ["equilibrium", str(POSTURE), "--subject", str(SUBJECT), "-o", str(out)]
     if "--step" not in extra:
         args += ["--step", "1"]

@@ -448,3 +448,15 @@ def test_bodies_without_a_final_landmark_are_named_in_a_warning(exact, tmp_path,
     assert main(_reconcile_args(exact / "nodes", tmp_path / "landmarks.csv", tmp_path / "out")) == 0
     err = capsys.readouterr().err
     assert "warning" in err and "no landmark of 2 bodies (T3, T4)" in err and "equilibrium alone" in err
+
+
+def test_node_sets_registered_at_the_upright_only_refuse_the_upright_label(exact, tmp_path, capsys):
+    import shutil
+
+    shutil.copytree(exact / "nodes", tmp_path / "nodes")
+    registration = pd.read_csv(tmp_path / "nodes" / "registration.csv")
+    registration[registration["step"] == 0].to_csv(tmp_path / "nodes" / "registration.csv", index=False,
+                                                   float_format="%.17g")
+    args = _reconcile_args(tmp_path / "nodes", exact / "landmarks.csv", tmp_path / "out")
+    args[args.index("--final") + 1] = "small.0"
+    _one_line_error(capsys, main(args), "registration.csv", "row 1", "'posture'", "a posture after step 0")

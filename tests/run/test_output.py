@@ -124,3 +124,38 @@ def test_an_output_whose_marker_lists_no_files_is_replaced_as_before(tmp_path):
     with staged_folder(target, "test") as stage:
         (stage / "table.csv").write_text("new")
     assert (target / "table.csv").read_text() == "new"
+
+
+def test_a_single_output_written_into_an_output_since_and_unchanged_is_ours(tmp_path):
+    """``--record OUT/x.rrd`` is written after the folder is in place and remembered by its hash
+    (spinal.output.remember_written): a re-run replaces it; edited, it is the user's and refused.
+    File browsers' litter does not count."""
+    from spinal.output import remember_written
+
+    target = tmp_path / "out"
+    with staged_folder(target, "test") as stage:
+        (stage / "table.csv").write_text("ours")
+    (target / "x.rrd").write_bytes(b"recording")
+    remember_written([target / "x.rrd"])
+    (target / ".DS_Store").write_bytes(b"litter")
+    with staged_folder(target, "test") as stage:
+        (stage / "table.csv").write_text("again")
+    (target / "x.rrd").write_bytes(b"recording")
+    remember_written([target / "x.rrd"])
+    (target / "x.rrd").write_bytes(b"edited by hand")
+    with pytest.raises(InputError, match="did not write.*x.rrd"):
+        with staged_folder(target, "test"):
+            pass
+    assert (target / "x.rrd").read_bytes() == b"edited by hand"
+
+
+def test_an_output_folder_holding_an_input_is_refused(tmp_path):
+    from spinal.output import check_not_inside
+
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "landmarks.csv").write_text("input")
+    with pytest.raises(InputError, match="holds an input"):
+        check_not_inside(tmp_path / "out", {"LANDMARKS.csv": tmp_path / "out" / "landmarks.csv"})
+    with pytest.raises(InputError, match="inside an input"):
+        check_not_inside(tmp_path / "out" / "sub", {"NODES_DIR": tmp_path / "out"})
+    check_not_inside(tmp_path / "other", {"LANDMARKS.csv": tmp_path / "out" / "landmarks.csv"})

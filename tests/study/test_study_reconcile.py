@@ -253,7 +253,6 @@ def test_sampled_ses_are_columns_and_the_report_sets_both_kinds_against_the_spre
     assert trials["reconciled_converged"].all()
     sampled = trials[[f"reconciled_se_sampled_{g}_N" for g in ("multifidus", "semispinalis")]]
     assert (sampled > 0).all().all()
-    assert sampled["reconciled_se_sampled_multifidus_N"].nunique() == 3          # each trial its own draws
     summary = pd.read_csv(out / "summary.csv")
     forces = trials["reconciled_force_multifidus_N"]
     for kind in ("", "sampled_"):
@@ -262,17 +261,30 @@ def test_sampled_ses_are_columns_and_the_report_sets_both_kinds_against_the_spre
         assert summary[f"reconciled_se_{kind}ratio_multifidus"][0] == pytest.approx(model_se / forces.std(), rel=1e-9)
     report = (out / "report.md").read_text()
     assert "Group-force SEs against the spread" in report and "sampled model SE (N), / SD" in report
-    assert f"| 0.1 | multifidus | 1.00 of the trials | {forces.std():.3g} |" in report
+    assert f"| 0.1 | 3 | multifidus | 1.00 of the trials | {forces.std():.3g} [" in report
 
 
-def test_trial_se_seeds_are_the_trials_own_and_reproducible():
+def test_each_trial_draws_its_ses_from_its_own_seed(monkeypatch):
+    """The seed reaching each trial's reconciliation is the trial's own (:func:`trial_se_seed`), the same
+    however the trials are chunked, and moves with ``[reconcile] se_seed``."""
+    import spinal.study.trials as trials_module
     from spinal.study.trials import trial_se_seed
 
-    seeds = trial_seed_sequences(4, 0, 0, 3)
+    seen, real = [], trials_module.reconcile_posture
+
+    def spy(model, positions, rotations, measured, covariance, options, **keywords):
+        seen.append(options.se_seed)
+        return real(model, positions, rotations, measured, covariance, replace(options, se_samples=0), **keywords)
+
+    monkeypatch.setattr(trials_module, "reconcile_posture", spy)
     options = ReconcileOptions(se_samples=2)
-    drawn = [trial_se_seed(options, s) for s in seeds]
-    assert len(set(drawn)) == 3 and drawn == [trial_se_seed(options, s) for s in trial_seed_sequences(4, 0, 0, 3)]
-    assert trial_se_seed(replace(options, se_seed=1), seeds[0]) != drawn[0]
+    spec = build_spec(load_config(CONFIG), TRUTH, None, "landmarks", 1e-3, options)
+    trial_chunk(spec, 0.1, range(3), trial_seed_sequences(4, 0, 0, 3))
+    trial_chunk(spec, 0.1, [2], trial_seed_sequences(4, 0, 2, 3))           # trial 2 alone in its chunk
+    expected = [trial_se_seed(options, s) for s in trial_seed_sequences(4, 0, 0, 3)]
+    assert seen == expected + expected[2:] and len(set(expected)) == 3
+    assert min(expected) >= 2 ** 32                  # 64-bit seeds (a 32-bit one is below with certainty)
+    assert trial_se_seed(replace(options, se_seed=1), trial_seed_sequences(4, 0, 0, 1)[0]) != expected[0]
 
 
 def test_se_calibration_is_the_rms_se_over_the_sd_and_skips_rare_groups():
@@ -289,3 +301,16 @@ def test_se_calibration_is_the_rms_se_over_the_sd_and_skips_rare_groups():
     assert row["reconciled_active_fraction_a"] == 1.0 and row["reconciled_active_fraction_b"] == 0.0
     assert np.isnan(row["reconciled_force_sd_b_N"]) and np.isnan(row["reconciled_se_ratio_b"])
     assert "reconciled_model_se_sampled_b_N" not in row
+    assert row["reconciled_se_trials"] == 3 and row["reconciled_se_sampled_trials"] == 2
+    assert row["reconciled_force_sd_a_N_low"] < 2.0 < row["reconciled_force_sd_a_N_high"]
+
+
+@pytest.mark.parametrize("active, compared", [(1, False), (2, True)])
+def test_a_group_carrying_force_in_fewer_than_1_percent_of_the_trials_is_not_compared(active, compared):
+    from spinal.study.summary import se_calibration
+
+    forces = np.zeros(200)
+    forces[:active] = 1.0                     # 1 of 200 trials (0.5 %) or 2 (1 %)
+    row = se_calibration(pd.DataFrame({"reconciled_force_a_N": forces, "reconciled_se_a_N": np.full(200, 0.1)}))
+    assert row["reconciled_active_fraction_a"] == active / 200
+    assert np.isfinite(row["reconciled_se_ratio_a"]) == compared
