@@ -37,7 +37,8 @@ def headline(summary: pd.DataFrame, info: dict) -> str:
         return f"For this truth {need}; sigma is a standard deviation, not a limit."
     groups = ", ".join(f"{g} {row[f'force_error_{g}_pct_q50']:+.0f} %" for g in active_groups(info)[:2])
     at4 = (f"; at SD 4 mm the total is off by {far.force_error_total_pct_q50:+.0f} %" if far is not None else "")
-    return (f"With landmark errors of SD 0.1 mm (a standard deviation, not a limit) the total muscle force is "
+    errors = "film reading errors" if info.get("noise_on") == "readings" else "landmark errors"
+    return (f"With {errors} of SD 0.1 mm (a standard deviation, not a limit) the total muscle force is "
             f"off by {row.force_error_total_pct_q50:+.0f} % (90 % of trials {row.force_error_total_pct_q05:+.0f} to "
             f"{row.force_error_total_pct_q95:+.0f} %; {groups}){at4}; {need}.")
 

@@ -1,5 +1,6 @@
 """``spinal study --noise-on readings`` on a biplanar set-up, against the tube-shift pair at the same noise."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -26,3 +27,5 @@ def test_biplanar_readings_noise_beats_the_tube_shift_at_the_same_sigma(tmp_path
     assert np.all((biplanar > 0.07) & (biplanar < 0.2))
     assert np.all((tube > 1.0) & (tube < 3.0))
     assert tube.median() > 8 * biplanar.median()
+    headline = json.loads((tmp_path / "tube" / "summary.json").read_text())["headline"]
+    assert headline.startswith("With film reading errors of SD 0.1 mm")          # not "landmark errors"
