@@ -25,6 +25,7 @@ from geometry.nodes import (
 )
 from geometry.pose import FitStatus
 from geometry.rotations import matrix_to_quaternion, quaternion_to_matrix
+from spinal import bounds
 from spinal.errors import InputError
 from spinal.landmarks_io import LandmarkReadings, read_landmarks, readings_error
 from spinal.lp_io import POSE_COLUMNS
@@ -96,6 +97,11 @@ def posture_steps(readings: LandmarkReadings, upright: str | None, final: str | 
     if upright is not None or final is not None:
         return _chosen_pair(readings, upright, final, steps)
     numbers = [_trailing_number(label) for label in readings.postures]
+    for k, n in enumerate(numbers):            # a step per increment: the label's number is a count of them
+        if n is not None and n > bounds.MAX_STEPS:
+            raise readings_error(readings, k, None, "posture", "step number of the posture label out of range",
+                                 expected=f"a trailing step number of at most {bounds.MAX_STEPS}",
+                                 found=readings.postures[k])
     final_step = _final_step(readings, numbers, steps)
     seen = {}
     for k, n in enumerate(numbers):

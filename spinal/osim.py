@@ -47,6 +47,7 @@ MIN_V3_VERSION = 30000
 MAX_BODY_MASS_KG = BODY_WEIGHT_N / 9.80665    # no body heavier than the heaviest subject
 MAX_BYTES = 256 * 2**20           # the largest published full-body models are a few tens of MB
 SCOPED_TAG = re.compile(r"<(/?)([A-Za-z_][\w.-]*)::")
+XML_DECLARATION = re.compile(r"\A\ufeff?\s*<\?xml[^>]*\?>")     # <?xml version=... encoding=...?>
 EULER_JOINTS = {"GimbalJoint": "XYZ", "BallJoint": "XYZ", "UniversalJoint": "XY"}
 
 
@@ -169,12 +170,13 @@ class _Doctype(Exception):
     """Raised by the expat handler at a document type declaration (see :func:`refuse_doctype`)."""
 
 
-def refuse_doctype(path: Path) -> None:
+def refuse_doctype(path: Path, text: str) -> None:
     """Refuse a document type declaration before the XML is parsed for its content.
 
     An OpenSim model has none; a DTD is how entity expansion ("billion laughs") and external
-    entities get into XML, so the file is first scanned with a bare expat parser that stops at
-    the declaration (nothing is expanded or fetched) and the line is named.
+    entities get into XML, so ``text`` (exactly what is then parsed) is first scanned with a bare
+    expat parser that stops at the declaration (nothing is expanded or fetched) and the line is
+    named. Malformed XML is left to ElementTree, which stops at the same place on the same text.
     """
     scanner = xml.parsers.expat.ParserCreate()
 
@@ -184,8 +186,7 @@ def refuse_doctype(path: Path) -> None:
     scanner.StartDoctypeDeclHandler = stop
     scanner.EntityDeclHandler = stop
     try:
-        with open(path, "rb") as stream:
-            scanner.ParseFile(stream)
+        scanner.Parse(text, True)
     except _Doctype:
         raise InputError(path, "document type declaration (DOCTYPE) refused", line=scanner.CurrentLineNumber,
                          expected="an OpenSim model without a DTD or entities (they can expand or read "
@@ -200,9 +201,11 @@ def parse_model(path: str | Path) -> Tree:
     if path.stat().st_size > MAX_BYTES:
         raise InputError(path, "file too large for an OpenSim model", expected=f"at most {MAX_BYTES} bytes",
                          found=path.stat().st_size)
-    refuse_doctype(path)
+    # the text as decoded (a byte that is not UTF-8 replaced), its declaration, which could name
+    # another encoding, dropped: the DOCTYPE scan and the parser read the same characters
+    text = XML_DECLARATION.sub("", path.read_text(encoding="utf-8", errors="replace"), count=1)
+    refuse_doctype(path, text)
     try:
-        text = path.read_text(encoding="utf-8", errors="replace")
         # OpenSim writes a few tags with '::' (HuntCrossleyForce::ContactParametersSet), not XML names
         root = ET.fromstring(SCOPED_TAG.sub(r"<\1\2__", text))
     except ET.ParseError as exc:

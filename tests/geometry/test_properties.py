@@ -59,3 +59,7 @@ def test_posture_labels_to_steps():
         posture_steps(readings_with(["upright", "bent", "twisted"]), None, None, None)
     with pytest.raises(InputError, match="key '--steps'"):
         posture_steps(readings_with(["flexion.0", "flexion.2"]), None, None, 3)
+    # a step per increment: flexion.999999 would ask for a million of them (memory), so at most 1000
+    assert posture_steps(readings_with(["flexion.0", "flexion.1000"]), None, None, None).final_step == 1000
+    with pytest.raises(InputError, match="row 2 .*column 'posture'.*at most 1000.*flexion.1001"):
+        posture_steps(readings_with(["flexion.0", "flexion.1001"]), None, None, None)

@@ -209,6 +209,12 @@ CASES = [
     Case("osim_billion_laughs", "XML entities", osim(), ("m.osim", "DOCTYPE"), {"m.osim": BILLION_LAUGHS}),
     Case("osim_external_entity", "XML entities", osim(), ("m.osim", "DOCTYPE"), {"m.osim": EXTERNAL_ENTITY}),
     Case("osim_internal_entity", "XML entities", osim(), ("m.osim", "DOCTYPE"), {"m.osim": INTERNAL_ENTITY}),
+    # a byte that is not UTF-8 before the DTD, or a declaration naming another encoding, once let the
+    # DOCTYPE scan stop at an error while the parser, reading the decoded text, expanded the entities
+    Case("osim_entity_after_a_bad_byte", "XML entities", osim(), ("m.osim", "DOCTYPE"),
+         {"m.osim": BILLION_LAUGHS.replace("?>\n", "?>\n<!-- \xff -->\n", 1).encode("latin-1")}),
+    Case("osim_entity_under_a_false_encoding", "XML entities", osim(), ("m.osim", "DOCTYPE"),
+         {"m.osim": BILLION_LAUGHS.replace('version="1.0"?>', 'version="1.0" encoding="UTF-16"?>', 1)}),
     Case("osim_csv_content", "not XML", osim(), ("m.osim", "line 1"), {"m.osim": LANDMARKS}),
     Case("osim_not_utf8", "encoding", osim(), ("m.osim",), {"m.osim": b"\xff\xfe<OpenSimDocument/>\xff"}),
     Case("osim_wrong_root", "not a model", osim(), ("m.osim", "<Skeleton>"), {"m.osim": "<Skeleton/>"}),
