@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from spinal.commands.options import add_out
+from spinal.commands.options import add_out, check_inputs_outside
 from spinal.equilibrium_lp import (
     DEFAULT_SLACK_WEIGHT,
     active_table,
@@ -85,6 +85,8 @@ def run(args) -> int:
     if args.mps and not str(args.mps).lower().endswith(".mps"):
         raise InputError(None, "MPS file name", key="--mps", expected="a name ending .mps", found=args.mps)
     check_output_folder(args.out, "equilibrium", "--out")
+    check_inputs_outside(args.out, {"POSTURE": args.nodes, "--subject": args.subject,
+                                    "--appliances": args.appliances, "--known-reactions": args.known_reactions})
     if args.mps and Path(args.mps).resolve().is_relative_to(Path(args.out).resolve()):
         # written during the solve, it would go with the folder that the outputs replace
         raise InputError(None, "MPS file inside the output folder", key="--mps",

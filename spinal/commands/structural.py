@@ -22,7 +22,7 @@ endplate centre of the superior body (columns X_mm, Y_mm, Z_mm).
 
 from __future__ import annotations
 
-from spinal.commands.options import add_out
+from spinal.commands.options import add_out, check_inputs_outside
 from spinal.lp_io import read_node_source
 from spinal.output import check_output_folder
 from spinal.structural_analysis import analyse_node_set, write_outputs
@@ -66,6 +66,7 @@ def print_summary(info: dict, out) -> None:
 def run(args) -> int:
     """Run the analysis and write the outputs; returns the exit status."""
     check_output_folder(args.out, "structural")       # before the work, not only before the writing
+    check_inputs_outside(args.out, {"NODES": args.nodes, "--subject": args.subject})
     subject = load_subject(args.subject)
     poses, secondary = read_node_source(args.nodes)
     tables, info, result, model, positions, rotations = analyse_node_set(subject, poses, secondary,
