@@ -24,6 +24,7 @@ Lengths stay in metres and axes in OpenSim's (X anterior, Y up, Z right) here; t
 
 from __future__ import annotations
 
+import math
 import re
 import xml.etree.ElementTree as ET
 import xml.parsers.expat
@@ -215,6 +216,9 @@ def parse_model(path: str | Path) -> Tree:
         raise InputError(path, "not an OpenSim model", expected="<OpenSimDocument> holding a <Model>",
                          found=f"<{root.tag}>")
     version = root.get("Version", str(MIN_VERSION))
+    if version.isdigit() and len(version) > 9:                  # 40600 is OpenSim 4.6
+        raise InputError(path, "not a known OpenSim model format", key="OpenSimDocument.Version",
+                         expected="a version number such as 40000", found=f"{len(version)} digits")
     if not version.isdigit() or int(version) < MIN_V3_VERSION:
         raise InputError(path, "OpenSim model format older than 3.0", key="OpenSimDocument.Version",
                          expected=f">= {MIN_V3_VERSION} (open and save the model in OpenSim 4 first)", found=version)
@@ -254,25 +258,55 @@ def frame_in_base(tree: Tree, path: str, element: ET.Element, depth: int = 0) ->
                          found=element.tag)
     parent_path, parent = tree.resolve(path, element.findtext("socket_parent"), "socket_parent")
     base, outer = frame_in_base(tree, parent_path, parent, depth + 1)
-    offset = Pose(xyz_rotation(numbers(tree, element, "orientation", 3, path)),
-                  numbers(tree, element, "translation", 3, path))
+    angles = numbers(tree, element, "orientation", 3, path)
+    for angle in angles:
+        bounded(tree, float(angle), f"{path}/orientation")
+    offset = Pose(xyz_rotation(angles), numbers(tree, element, "translation", 3, path))
     return base, outer.then(offset)
 
 
+MAX_NESTED_FUNCTIONS = 100       # MultiplierFunctions inside each other (a model has one or two)
+
+
 def function_value(tree: Tree, element: ET.Element, x: float, owner: str) -> float:
-    """Value at ``x`` of an OpenSim function element (the kinds in FUNCTIONS)."""
+    """Value at ``x`` of an OpenSim function element (the kinds in FUNCTIONS); InputError naming the
+    function for a value that is not finite."""
+    scale = 1.0
+    for _ in range(MAX_NESTED_FUNCTIONS):
+        if element.tag != "MultiplierFunction":
+            break
+        scale *= float(numbers(tree, element, "scale", 1, owner)[0])
+        element = inner_function(tree, element, owner)
+    else:
+        raise InputError(tree.path, "functions nested too deep", key=f"{owner}/MultiplierFunction",
+                         expected=f"at most {MAX_NESTED_FUNCTIONS} MultiplierFunctions inside each other",
+                         found=f"more than {MAX_NESTED_FUNCTIONS}")
+    return bounded(tree, scale * _plain_function_value(tree, element, x, owner), f"{owner}/{element.tag}")
+
+
+COORDINATE_BOUND = 1000.0        # a joint coordinate, rad or m: beyond it no joint of a body is meant
+
+
+def bounded(tree: Tree, value: float, key: str) -> float:
+    """A coordinate's value (rad or m), InputError naming ``key`` when it is not finite or beyond
+    COORDINATE_BOUND (a rotation of 1e300 rad loses every digit of its angle)."""
+    if not (math.isfinite(value) and abs(value) <= COORDINATE_BOUND):
+        raise InputError(tree.path, "coordinate value beyond the physical bound", key=key,
+                         expected=f"a finite value of at most {COORDINATE_BOUND:g} (rad or m) in size", found=value)
+    return value
+
+
+def _plain_function_value(tree: Tree, element: ET.Element, x: float, owner: str) -> float:
     tag = element.tag
     if tag == "Constant":
         return float(numbers(tree, element, "value", 1, owner)[0])
     if tag == "LinearFunction":
         slope, intercept = numbers(tree, element, "coefficients", 2, owner)
         return float(slope * x + intercept)
-    if tag == "MultiplierFunction":
-        return float(numbers(tree, element, "scale", 1, owner)[0]) * function_value(
-            tree, inner_function(tree, element, owner), x, owner)
     if tag == "PolynomialFunction":
-        text = element.findtext("coefficients") or "0"
-        return float(np.polyval([float(v) for v in text.split()], x))
+        text = (element.findtext("coefficients") or "0").split()
+        count = len(text)
+        return float(np.polyval(numbers(tree, element, "coefficients", count, owner) if count else [0.0], x))
     return spline_value(tree, element, x, owner)
 
 
@@ -320,7 +354,8 @@ def default_values(tree: Tree) -> dict[str, float]:
     out = {}
     for element in (e for e in tree.by_path.values() if e.tag == "Coordinate"):
         path = tree.path_of(element)
-        out[element.get("name")] = float(numbers(tree, element, "default_value", 1, path)[0])
+        out[element.get("name")] = bounded(tree, float(numbers(tree, element, "default_value", 1, path)[0]),
+                                           f"{path}/default_value")
     couplers = [c for c in tree.by_path.values() if c.tag == "CoordinateCouplerConstraint"
                 if (c.findtext("isEnforced") or "true").strip() != "false"
                 and (c.findtext("isDisabled") or "false").strip() != "true"]

@@ -101,7 +101,12 @@ def read_rows(path: Path) -> tuple[list[str], int, list[tuple[int, list[str]]]]:
     for line_no, line in enumerate(physical_lines(text), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
-        cells = next(csv.reader([line]))
+        try:
+            cells = next(csv.reader([line]))
+        except csv.Error as exc:          # a cell beyond the csv module's field limit (131072 characters)
+            raise InputError(path, f"not a CSV line ({exc})", line=line_no,
+                             expected="cells of a table (a number or a name each)",
+                             found=f"a line of {len(line)} characters") from None
         cells = [c.strip() for c in cells]
         if header is None:
             header, header_line = cells, line_no

@@ -34,6 +34,7 @@ def test_reads_types_and_skips_comments(tmp_path):
     ("id,value,flag\na,1,maybe\n", "not a boolean"),
     ("", "no header line"),
     ("id,value\na,0_5\n", "not a number"),
+    ("id,value\n" + "a" * 200_000 + ",1\n", "line 2: not a CSV line"),      # beyond the csv module's field limit
 ])
 def test_errors_name_row_and_column(tmp_path, text, fragment):
     with pytest.raises(InputError) as info:

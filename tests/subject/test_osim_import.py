@@ -124,6 +124,16 @@ def sparse(tmp_path, size):
     return path
 
 
+LINEAR = '<LinearFunction name="function"><coefficients> 1 0</coefficients></LinearFunction>'
+POLYNOMIAL = LINEAR.replace("LinearFunction", "PolynomialFunction")
+
+
+def nested(function: str, depth: int) -> str:
+    """``function`` inside ``depth`` MultiplierFunctions of scale 1."""
+    return ('<MultiplierFunction name="m"><scale>1</scale><function>' * depth + function
+            + "</function></MultiplierFunction>" * depth)
+
+
 @pytest.mark.parametrize("make, message", [
     (lambda tmp: write(tmp, osim_model.model_xml(lumped=True)), "no body per vertebra"),
     (lambda tmp: tmp / "missing.osim", "file not found"),
@@ -157,6 +167,20 @@ def sparse(tmp_path, size):
     (lambda tmp: write(tmp, osim_model.model_xml().replace("/bodyset/T6</socket_parent_frame>",
                                                            "/bodyset/T66</socket_parent_frame>", 1)),
      "socket names no component"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, nested(LINEAR, 101), 1)),
+     "functions nested too deep"),                                # recursed without end before
+    (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, POLYNOMIAL.replace(" 1 0", " 1 x"), 1)),
+     "not numbers"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, LINEAR.replace(" 1 0", " 1 1e300"), 1)),
+     "coordinate value beyond the physical bound"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace("<default_value>0.0</default_value>",
+                                                           "<default_value>1e300</default_value>", 1)),
+     "coordinate value beyond the physical bound"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace("<orientation>0.0 0.0 0.0</orientation>",
+                                                           "<orientation>0.0 1e300 0.0</orientation>", 1)),
+     "coordinate value beyond the physical bound"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace('Version="40000"', 'Version="' + "9" * 5000 + '"')),
+     "not a known OpenSim model format"),
 ])
 def test_bad_models_fail_with_one_line_exit_2(tmp_path, capsys, make, message):
     path = make(tmp_path)
