@@ -314,7 +314,19 @@ def _fiducials(data: dict, keys: TomlKeys) -> FiducialSet | None:
         raise keys.error("fiducials.ids", f"at least {least} marks for a {transform} transform", len(ids))
     threshold = keys.number(table, "fiducials", "ransac_threshold_mm", default=0.5, minimum=0, strict=True,
                             maximum=MAX_BASE_SHIFT_MM)
-    return FiducialSet(tuple(ids), np.column_stack([x, y]), transform, threshold)
+    nominal = np.column_stack([x, y])
+    if len(ids) >= 3 and _collinear(nominal):
+        # every registration would fit them in one direction only (a film turned 180 deg fits as well)
+        raise keys.error("fiducials.y_mm", "marks around the film, not all on one line (x_mm, y_mm)",
+                         "all marks on one line")
+    return FiducialSet(tuple(ids), nominal, transform, threshold)
+
+
+def _collinear(points: np.ndarray, tolerance: float = 1e-6) -> bool:
+    """Whether (N, 2) points lie on one line (or one point): the smaller singular value of their
+    centred positions below ``tolerance`` of the larger (or both zero)."""
+    singular = np.linalg.svd(points - points.mean(axis=0), compute_uv=False)
+    return bool(singular[-1] <= tolerance * singular[0] or singular[0] == 0.0)
 
 
 def _distortion(data: dict, keys: TomlKeys) -> BrownConrady | GridPolynomial | None:

@@ -63,6 +63,9 @@ GOOD = '[stereo]\nbase_shift_mm = 60.0\nfilm_focus_mm = 1000.0\nview = "AP"\n'
     (GOOD + "[readings]\nsigma_mm = 0\n", "readings.sigma_mm"),
     (GOOD + '[checks]\ny_parallax_action = "ignore"\n', "checks.y_parallax_action"),
     (GOOD + '[fiducials]\nids = ["A", "B"]\nx_mm = [0.0]\ny_mm = [0.0, 1.0]\n', "fiducials.x_mm"),
+    # marks all on one line: a registration fits them in one direction only (a film turned by 180 deg alike)
+    (GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-100.0, 0.0, 100.0]\ny_mm = [0.0, 0.0, 0.0]\n',
+     "fiducials.y_mm"),
     (GOOD + '[distortion]\nmodel = "barrel"\n', "distortion.model"),
     (GOOD + '[distortion]\nmodel = "brown_conrady"\ncentre_mm = [0.0, 0.0]\nscale_mm = 400.0\ncoefficients = [1.0]\n',
      "distortion.coefficients"),
