@@ -91,6 +91,11 @@ def read_rules(path: str | Path | None) -> Rules:
     path = Path(path) if path else DEFAULT_RULES
     doc = read_toml(path, "name rules for import-osim")
     bodies = _section(path, doc, "bodies", ("thoracic", "lumbar", THORAX, "head", "sacrum", "pelvis"))
+    for section, entries in (("bodies", bodies), ("groups", doc.get("groups", {})), ("sides", doc.get("sides", {}))):
+        for key, value in (entries.items() if isinstance(entries, dict) else ()):
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise InputError(path, "not a list of patterns", key=f"{section}.{key}",
+                                 expected='a list of regular expressions, e.g. ["T{n}"]', found=value)
     compiled = {}
     for body in SPINAL_BODIES:
         region = "thoracic" if body.startswith("T") else "lumbar" if body.startswith("L") else body

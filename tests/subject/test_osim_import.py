@@ -193,6 +193,8 @@ def test_bad_models_fail_with_one_line_exit_2(tmp_path, capsys, make, message):
 
 @pytest.mark.parametrize("rules, message", [
     ('[groups]\nmultifidus = ["mf_(("]\n', "bad regular expression"),
+    ('[bodies]\nthoracic = "T{n}"\n', "key 'bodies.thoracic': not a list of patterns"),   # not one per letter
+    ('[sides]\nleft = [1]\n', "key 'sides.left': not a list of patterns"),
     ('[groups]\nerector = ["es_.*"]\n', "unknown key"),
     ('[muscles]\nspecific_tension_N_per_mm2 = -1\n', "not a positive number"),
     ('[groups\n', "not valid TOML"),
