@@ -482,5 +482,5 @@ def import_and_write(model_path, template_path, rules_path, out) -> list[str]:
     model = read_model(model_path)
     template = load_subject(template_path)
     made, world = imported_tables(model, template, rules)
-    write_subject_folder(out, made, world, validate=load_subject)
+    write_subject_folder(out, made, world, validate=load_subject, source=model_path)
     return import_lines(made)

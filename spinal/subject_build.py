@@ -296,5 +296,5 @@ def build_and_write(landmarks_path, posture: str, body_weight_N: float, template
     """``spinal subject build``: build, validate (``spinal subject``'s checks), write; the report lines."""
     check_not_inside(out, {"--template": template_path, "LANDMARKS.csv": landmarks_path})
     made, world = build_subject(landmarks_path, posture, body_weight_N, template_path, Path(out).name)
-    write_subject_folder(out, made, world, validate=load_subject)
+    write_subject_folder(out, made, world, validate=load_subject, source=landmarks_path)
     return report_lines(made.reports[REPORT_FILE])

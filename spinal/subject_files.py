@@ -8,6 +8,7 @@ output of these commands (it holds ``report.csv``). Numbers are written at full 
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -77,14 +78,16 @@ def subject_toml(made: SubjectTables, spine_length_mm: float) -> str:
     """subject.toml of the new folder."""
     sources = "\n".join(f"{key} = {_toml_string(value)}" for key, value in made.sources.items())
     files = "\n".join(f'{key} = "{key}.csv"' for key in FILE_KEYS)
-    return (f"# Made by spinal subject ({made.sources.get('made_by', '')}); see report.csv.\n\n"
+    made_by = " ".join(str(made.sources.get("made_by", "")).split())      # one comment line
+    return (f"# Made by spinal subject ({made_by}); see report.csv.\n\n"
             f"[subject]\nname = {_toml_string(made.name)}\nbody_weight_N = {made.body_weight_N!r}\n"
             f"spine_length_mm = {spine_length_mm!r}   # T1 superior to S1 superior endplate, along the column\n\n"
             f"[files]\n{files}\n\n[sources]\n{sources}\n")
 
 
 def _toml_string(text: str) -> str:
-    return '"' + str(text).replace("\\", "\\\\").replace('"', '\\"') + '"'
+    """A TOML basic string: JSON's escapes (\\", \\\\, \\n, \\uXXXX for every control character) are TOML's."""
+    return json.dumps(str(text), ensure_ascii=False).replace("\x7f", "\\u007f")     # DEL too, which TOML forbids
 
 
 def _csv_text(frame: pd.DataFrame, comment: str) -> str:
@@ -92,12 +95,15 @@ def _csv_text(frame: pd.DataFrame, comment: str) -> str:
     return head + frame.to_csv(index=False, lineterminator="\n")
 
 
-def write_subject_folder(out: str | Path, made: SubjectTables, world: dict, validate=None) -> Path:
+def write_subject_folder(out: str | Path, made: SubjectTables, world: dict, validate=None,
+                         source: str | Path | None = None) -> Path:
     """Write every file of the subject (and postures/upright.csv, the reports) into ``out``, atomically.
 
     ``world`` maps landmark ids to their upright world positions (mm), for the spine length;
     ``validate(folder)`` (e.g. :func:`spinal.subject.load_subject`) runs on the finished staging
-    folder, so a subject that fails it replaces nothing.
+    folder, so a subject that fails it replaces nothing; its error then names ``source`` (the
+    landmarks or the model the subject is made from) and the file of the subject that would hold
+    the value (not written).
     """
     with staged_folder(out, "subject") as folder:
         for key in FILE_KEYS:
@@ -113,6 +119,7 @@ def write_subject_folder(out: str | Path, made: SubjectTables, world: dict, vali
             try:
                 validate(folder)
             except InputError as exc:
-                message = "the new subject fails validation: " + str(exc).replace(str(folder), str(out))
-                raise InputError(None, message) from exc
+                inner = str(exc).replace(str(folder), str(out))
+                raise InputError(source, "the subject made from it fails validation (nothing was written): "
+                                 + inner) from exc
     return Path(out)

@@ -1,5 +1,6 @@
 """spinal subject import-osim on the tests' own small OpenSim model (tests/subject/osim_model.py)."""
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -216,6 +217,26 @@ def test_a_rules_file_can_import_an_unknown_name(tmp_path, capsys):
     assert main(["subject", "import-osim", str(model), "--template", str(SAMPLE), "--rules", str(rules),
                  "-o", str(tmp_path / "subject")]) == 0
     assert "serratus_post_r" in set(load_subject(tmp_path / "subject").muscles["strand"])
+
+
+def test_a_model_name_cannot_write_keys_into_subject_toml(tmp_path):
+    """The name is a TOML string, escaped: a line break and quotes in it stay in the name."""
+    name = 'x\n[files]\nbodies = "/etc/passwd'
+    escaped = "x&#10;[files]&#10;bodies = &quot;/etc/passwd"                      # the name, as XML writes it
+    model = write(tmp_path, osim_model.model_xml().replace('<Model name="test_spine">', f'<Model name="{escaped}">'))
+    assert main(["subject", "import-osim", str(model), "--template", str(SAMPLE), "-o", str(tmp_path / "s")]) == 0
+    toml = tomllib.loads((tmp_path / "s" / "subject.toml").read_text())
+    assert toml["subject"]["name"] == name and toml["files"]["bodies"] == "bodies.csv"
+
+
+def test_a_subject_that_fails_validation_names_the_model(tmp_path, capsys):
+    text = osim_model.model_xml()
+    first = text.index("<max_isometric_force>") + len("<max_isometric_force>")     # one muscle's force, absurd
+    model = write(tmp_path, text[:first] + "1e300" + text[text.index("</max_isometric_force>", first):])
+    status = main(["subject", "import-osim", str(model), "--template", str(SAMPLE), "-o", str(tmp_path / "s")])
+    err = capsys.readouterr().err.strip()
+    assert status == 2 and len(err.splitlines()) == 1 and err.startswith(f"spinal subject: error: {model}: "), err
+    assert "fails validation (nothing was written)" in err and "pcsa_mm2" in err and not (tmp_path / "s").exists()
 
 
 def test_a_deeply_nested_element_is_read_without_recursion(tmp_path, capsys):
