@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,7 +31,9 @@ def read_recording(path: str | Path) -> RecordingContents:
 
     path = existing_file(path, "a recording (.rrd file)")
     try:
-        chunks = RrdReader(str(path)).store().stream().to_chunks()
+        with warnings.catch_warnings():          # a truncated file: the error below says it, in one line
+            warnings.simplefilter("ignore")
+            chunks = RrdReader(str(path)).store().stream().to_chunks()
     except Exception as exc:  # the reader raises its own types for a file that is not a recording
         raise InputError(path, f"not a rerun recording ({type(exc).__name__}: {exc})") from None
     steps: dict[str, set[int]] = {}

@@ -44,6 +44,9 @@ def check_recording(path: str | Path) -> Path:
         head = handle.read(len(RRD_MAGIC))
     if head != RRD_MAGIC:
         raise InputError(path, "not a rerun recording", expected=f"a file starting with {RRD_MAGIC!r}", found=head)
+    from spinal.review import read_recording
+
+    read_recording(path)          # read whole: a truncated or damaged file is refused here, not served
     return path
 
 

@@ -80,6 +80,21 @@ def test_view_and_review_reject_a_file_that_is_not_a_recording(tmp_path, capsys,
     assert len(err) == 1 and "notes.rrd" in err[0] and "not a rerun recording" in err[0]
 
 
+def test_view_and_review_reject_a_truncated_recording_in_one_line(run_recording, tmp_path, capsys):
+    """A recording cut short (a copy that was killed): refused, by view before anything is served
+    (its check, called directly: were it not refused the command would serve it and not return)."""
+    from spinal.errors import InputError
+    from spinal.view import check_recording
+
+    bad = tmp_path / "damaged.rrd"
+    bad.write_bytes(run_recording.read_bytes()[: run_recording.stat().st_size // 2])
+    with pytest.raises(InputError, match="damaged.rrd.*not a rerun recording"):
+        check_recording(bad)
+    assert spinal(["review", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "damaged.rrd" in err[0] and "not a rerun recording" in err[0], err   # no warning line
+
+
 def check_views(image: np.ndarray, views: dict) -> None:
     blank = [name for name, box in views.items() if not drawn(region(image, box))]
     assert not blank, f"views not drawn: {blank}"
