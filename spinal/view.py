@@ -37,16 +37,18 @@ def rerun_binary() -> list[str]:
     return [sys.executable, "-m", "rerun_cli"]
 
 
-def check_recording(path: str | Path) -> Path:
-    """``path`` when it is a rerun recording file (its first bytes), else InputError."""
+def check_recording(path: str | Path, whole: bool = True) -> Path:
+    """``path`` when it is a rerun recording file (its first bytes and, with ``whole``, every frame:
+    a truncated or damaged file is refused, not served), else InputError."""
     path = existing_file(check_path(path), "a recording written by spinal (.rrd)")
     with path.open("rb") as handle:
         head = handle.read(len(RRD_MAGIC))
     if head != RRD_MAGIC:
         raise InputError(path, "not a rerun recording", expected=f"a file starting with {RRD_MAGIC!r}", found=head)
-    from spinal.review import read_recording
+    if whole:
+        from spinal.review import read_recording
 
-    read_recording(path)          # read whole: a truncated or damaged file is refused here, not served
+        read_recording(path)
     return path
 
 

@@ -9,6 +9,7 @@ from spinal.commands.options import add_out, check_inputs_outside
 from spinal.node_sets import compute_nodes, record_nodes
 from spinal.nodes_io import write_node_tables
 from spinal.output import check_output_folder, staged_folder
+from spinal.tables import check_path, existing_file
 
 
 def register(subparsers) -> None:
@@ -53,6 +54,7 @@ def register(subparsers) -> None:
 def run(args) -> int:
     """Entry point of ``spinal nodes``."""
     check_output_folder(args.out, "nodes", "--out")       # before the work, not only before the writing
+    existing_file(check_path(args.landmarks), "a CSV file")      # a folder given for it is named as such, first
     check_inputs_outside(args.out, {"LANDMARKS.csv": args.landmarks, "--subject": args.subject, "--poses": args.poses})
     result = compute_nodes(args.landmarks, args.subject, steps=args.steps, upright=args.upright, final=args.final,
                            poses=args.poses, mode=args.mode)

@@ -25,10 +25,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    recording = check_recording(args.recording)
+    recording = check_recording(args.recording, whole=False)         # the cheap checks first
+    ports = None if args.native else (check_port(args.port), check_port(args.proxy_port, "--proxy-port"))
+    check_recording(recording)
     if args.native:
         return native_viewer(recording)
-    viewer = start_web_viewer(recording, check_port(args.port), check_port(args.proxy_port, "--proxy-port"))
+    viewer = start_web_viewer(recording, *ports)
     print(f"spinal view: serving {recording} at {viewer.url} (127.0.0.1 only; Ctrl+C to stop)", flush=True)
     try:
         return viewer.process.wait()
