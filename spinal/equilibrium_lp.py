@@ -27,7 +27,7 @@ from spinal.lp_io import (
     step_landmarks,
     step_poses,
 )
-from spinal.output import check_output_folder, inside, staged_folder, write_atomic
+from spinal.output import check_inputs_outside, check_output_folder, inside, staged_folder, write_atomic
 
 DEFAULT_SLACK_WEIGHT = 1000.0
 OUTPUT_FILES = ("muscle_forces.csv", "muscle_paths.csv", "reactions.csv", "loads.csv", "residuals.csv",
@@ -137,6 +137,8 @@ def solve_study(path, subject, out: Path, sto: bool = False) -> pd.DataFrame:
     """
     cases = read_study(path)
     check_output_folder(out, "equilibrium", "--out")
+    check_inputs_outside(out, {"STUDY.toml": path} | {f"case.{c.name}.posture": c.posture for c in cases}
+                         | {f"case.{c.name}.appliances": c.appliances for c in cases})
     rows, results = [], []
     model = EquilibriumModel(subject.bodies, subject.landmarks, subject.muscles, subject.couplings)
     for case in cases:

@@ -47,8 +47,11 @@ class PostureSteps:
 def _trailing_number(label: str) -> int | None:
     if label.lower() == UPRIGHT_LABEL:
         return 0
-    match = re.search(r"(\d+)$", label)
-    return int(match.group(1)) if match else None
+    match = re.search(r"([0-9]+)$", label)
+    if match is None:
+        return None
+    digits = match.group(1).lstrip("0") or "0"
+    return int(digits) if len(digits) <= 9 else bounds.MAX_STEPS + 1      # too many steps in any case
 
 
 def _chosen_pair(readings: LandmarkReadings, upright, final, steps) -> PostureSteps:

@@ -204,7 +204,8 @@ def parse_model(path: str | Path) -> Tree:
                          found=path.stat().st_size)
     # the text as decoded (a byte that is not UTF-8 replaced), its declaration, which could name
     # another encoding, dropped: the DOCTYPE scan and the parser read the same characters
-    text = XML_DECLARATION.sub("", path.read_text(encoding="utf-8", errors="replace"), count=1)
+    text = XML_DECLARATION.sub(lambda found: "\n" * found.group().count("\n"),      # the line numbers kept
+                               path.read_text(encoding="utf-8", errors="replace"), count=1)
     refuse_doctype(path, text)
     try:
         # OpenSim writes a few tags with '::' (HuntCrossleyForce::ContactParametersSet), not XML names
@@ -216,10 +217,10 @@ def parse_model(path: str | Path) -> Tree:
         raise InputError(path, "not an OpenSim model", expected="<OpenSimDocument> holding a <Model>",
                          found=f"<{root.tag}>")
     version = root.get("Version", str(MIN_VERSION))
-    if version.isdigit() and len(version) > 9:                  # 40600 is OpenSim 4.6
+    if re.fullmatch(r"[0-9]+", version) and len(version) > 9:   # 40600 is OpenSim 4.6
         raise InputError(path, "not a known OpenSim model format", key="OpenSimDocument.Version",
                          expected="a version number such as 40000", found=f"{len(version)} digits")
-    if not version.isdigit() or int(version) < MIN_V3_VERSION:
+    if not re.fullmatch(r"[0-9]+", version) or int(version) < MIN_V3_VERSION:
         raise InputError(path, "OpenSim model format older than 3.0", key="OpenSimDocument.Version",
                          expected=f">= {MIN_V3_VERSION} (open and save the model in OpenSim 4 first)", found=version)
     return Tree(path, model if int(version) >= MIN_VERSION else upgrade(model))
@@ -272,7 +273,7 @@ def function_value(tree: Tree, element: ET.Element, x: float, owner: str) -> flo
     """Value at ``x`` of an OpenSim function element (the kinds in FUNCTIONS); InputError naming the
     function for a value that is not finite."""
     scale = 1.0
-    for _ in range(MAX_NESTED_FUNCTIONS):
+    for _ in range(MAX_NESTED_FUNCTIONS + 1):
         if element.tag != "MultiplierFunction":
             break
         scale *= float(numbers(tree, element, "scale", 1, owner)[0])
@@ -281,7 +282,9 @@ def function_value(tree: Tree, element: ET.Element, x: float, owner: str) -> flo
         raise InputError(tree.path, "functions nested too deep", key=f"{owner}/MultiplierFunction",
                          expected=f"at most {MAX_NESTED_FUNCTIONS} MultiplierFunctions inside each other",
                          found=f"more than {MAX_NESTED_FUNCTIONS}")
-    return bounded(tree, scale * _plain_function_value(tree, element, x, owner), f"{owner}/{element.tag}")
+    with np.errstate(over="ignore", invalid="ignore"):         # an overflow is reported by bounded()
+        value = scale * _plain_function_value(tree, element, x, owner)
+    return bounded(tree, value, f"{owner}/{element.tag}")
 
 
 COORDINATE_BOUND = 1000.0        # a joint coordinate, rad or m: beyond it no joint of a body is meant

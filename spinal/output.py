@@ -271,9 +271,22 @@ def check_not_inside(target: str | Path, inputs: dict) -> None:
         if target == source or target.is_relative_to(source):
             raise InputError(target, "output folder inside an input", key="--out",
                              expected=f"a folder outside {source} ({option}); nothing was written")
-        if source.is_relative_to(target):
+    check_inputs_outside(target, inputs)
+
+
+def check_inputs_outside(out, inputs: dict) -> None:
+    """Refuse an output folder that is or holds one of the inputs given (option -> path or None):
+    replacing the folder would delete it. An output folder inside an input folder (``-o out/eq``
+    with ``--subject .``) is not refused: replacing it deletes nothing of the input."""
+    target = Path(os.path.realpath(out))          # realpath: a symlink loop is the reader's to report
+    for option, source in inputs.items():
+        if source is None:
+            continue
+        source = Path(os.path.realpath(source))
+        if source == target or source.is_relative_to(target):
             raise InputError(target, "output folder holds an input, which replacing it would delete", key="--out",
-                             expected=f"a folder that does not hold {source} ({option}); nothing was written")
+                             expected=f"a folder that does not hold the {option} input; nothing was written",
+                             found=str(source))
 
 
 def claim_folder(target: str | Path, kind: str) -> Path:

@@ -361,7 +361,7 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     """``spinal reconcile``: read, reconcile, write ``out`` atomically; returns the summary numbers."""
     from solve.chain import ChainSettings
     from spinal.config import chain_settings, load_config
-    from spinal.output import check_not_inside, check_output_folder, staged_folder
+    from spinal.output import check_inputs_outside, check_output_folder, staged_folder
     from spinal.subject import load_subject
 
     subject = load_subject(subject_dir)
@@ -370,8 +370,8 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     options = reconcile_options(run_config.reconcile if run_config else None, gross_error_sd, max_iterations,
                                 se_samples)
     check_output_folder(out, "reconcile")                    # before the work: a refused --out costs nothing
-    check_not_inside(out, {"NODES_DIR": nodes_dir, "LANDMARKS.csv": landmarks_path, "--subject": subject_dir}
-                     | ({"--config": config} if config else {}))
+    check_inputs_outside(out, {"NODES_DIR": nodes_dir, "LANDMARKS.csv": landmarks_path, "--subject": subject_dir,
+                               "--config": config})
     positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
     check_final_label(nodes_dir, final)
     errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance, list(subject.bodies["body"]))

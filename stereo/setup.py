@@ -315,10 +315,10 @@ def _fiducials(data: dict, keys: TomlKeys) -> FiducialSet | None:
     threshold = keys.number(table, "fiducials", "ransac_threshold_mm", default=0.5, minimum=0, strict=True,
                             maximum=MAX_BASE_SHIFT_MM)
     nominal = np.column_stack([x, y])
-    if len(ids) >= 3 and _collinear(nominal):
-        # every registration would fit them in one direction only (a film turned 180 deg fits as well)
-        raise keys.error("fiducials.y_mm", "marks around the film, not all on one line (x_mm, y_mm)",
-                         "all marks on one line")
+    if transform == "affine" and _collinear(nominal):
+        # an affine fit is fixed in one direction only (a similarity, by two marks, is not)
+        raise keys.error("fiducials.y_mm", "marks around the film for an affine transform, not all on one line "
+                         "(x_mm, y_mm)", "all marks on one line")
     return FiducialSet(tuple(ids), nominal, transform, threshold)
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from spinal.commands.options import add_out, check_inputs_outside
+from spinal.commands.options import add_out
 from spinal.equilibrium_lp import (
     DEFAULT_SLACK_WEIGHT,
     active_table,
@@ -18,7 +18,7 @@ from spinal.equilibrium_lp import (
     write_outputs,
 )
 from spinal.errors import InputError
-from spinal.output import check_output_folder, staged_folder
+from spinal.output import check_inputs_outside, check_output_folder, staged_folder
 from spinal.subject import load_subject
 
 

@@ -5,10 +5,10 @@ from __future__ import annotations
 import sys
 
 from geometry.nodes import MODES
-from spinal.commands.options import add_out, check_inputs_outside
+from spinal.commands.options import add_out
 from spinal.node_sets import compute_nodes, record_nodes
 from spinal.nodes_io import write_node_tables
-from spinal.output import check_output_folder, staged_folder
+from spinal.output import check_inputs_outside, check_output_folder, staged_folder
 from spinal.tables import check_path, existing_file
 
 

@@ -31,10 +31,3 @@ def check_se_samples(value: int | None) -> None:
     if value == 1:
         raise InputError(None, "one draw has no spread", key="--se-samples", expected="0 or a count >= 2", found=value)
 
-
-def check_inputs_outside(out, inputs: dict) -> None:
-    """Refuse an output folder that holds one of the inputs given (option -> path or None), or lies
-    inside one: replacing the folder would delete it (spinal.output.check_not_inside)."""
-    from spinal.output import check_not_inside
-
-    check_not_inside(out, {option: path for option, path in inputs.items() if path is not None})

@@ -22,9 +22,9 @@ endplate centre of the superior body (columns X_mm, Y_mm, Z_mm).
 
 from __future__ import annotations
 
-from spinal.commands.options import add_out, check_inputs_outside
+from spinal.commands.options import add_out
 from spinal.lp_io import read_node_source
-from spinal.output import check_output_folder
+from spinal.output import check_inputs_outside, check_output_folder
 from spinal.structural_analysis import analyse_node_set, write_outputs
 from spinal.subject import load_subject
 

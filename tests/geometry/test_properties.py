@@ -63,3 +63,5 @@ def test_posture_labels_to_steps():
     assert posture_steps(readings_with(["flexion.0", "flexion.1000"]), None, None, None).final_step == 1000
     with pytest.raises(InputError, match="row 2 .*column 'posture'.*at most 1000.*flexion.1001"):
         posture_steps(readings_with(["flexion.0", "flexion.1001"]), None, None, None)
+    with pytest.raises(InputError, match="row 2 .*column 'posture'.*at most 1000"):          # not int()'s limit
+        posture_steps(readings_with(["flexion.0", "flexion." + "9" * 5000]), None, None, None)

@@ -159,3 +159,18 @@ def test_an_output_folder_holding_an_input_is_refused(tmp_path):
     with pytest.raises(InputError, match="inside an input"):
         check_not_inside(tmp_path / "out" / "sub", {"NODES_DIR": tmp_path / "out"})
     check_not_inside(tmp_path / "other", {"LANDMARKS.csv": tmp_path / "out" / "landmarks.csv"})
+
+
+def test_a_stage_output_may_lie_inside_an_input_folder_but_not_hold_an_input(tmp_path):
+    """``spinal equilibrium postures/x.csv --subject . -o out/eq`` from a patient folder: replacing
+    out/eq deletes nothing of the subject; ``-o .`` would."""
+    from spinal.output import check_inputs_outside
+
+    (tmp_path / "postures").mkdir()
+    (tmp_path / "postures" / "x.csv").write_text("posture")
+    check_inputs_outside(tmp_path / "out" / "eq", {"--subject": tmp_path, "POSTURE": tmp_path / "postures" / "x.csv",
+                                                   "--appliances": None})
+    with pytest.raises(InputError, match="holds an input.*--subject"):
+        check_inputs_outside(tmp_path, {"--subject": tmp_path})
+    with pytest.raises(InputError, match="holds an input.*POSTURE"):
+        check_inputs_outside(tmp_path / "postures", {"POSTURE": tmp_path / "postures" / "x.csv"})

@@ -63,9 +63,9 @@ GOOD = '[stereo]\nbase_shift_mm = 60.0\nfilm_focus_mm = 1000.0\nview = "AP"\n'
     (GOOD + "[readings]\nsigma_mm = 0\n", "readings.sigma_mm"),
     (GOOD + '[checks]\ny_parallax_action = "ignore"\n', "checks.y_parallax_action"),
     (GOOD + '[fiducials]\nids = ["A", "B"]\nx_mm = [0.0]\ny_mm = [0.0, 1.0]\n', "fiducials.x_mm"),
-    # marks all on one line: a registration fits them in one direction only (a film turned by 180 deg alike)
-    (GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-100.0, 0.0, 100.0]\ny_mm = [0.0, 0.0, 0.0]\n',
-     "fiducials.y_mm"),
+    # marks all on one line: an affine fit is fixed in one direction only (a similarity, by two marks, is not)
+    (GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-100.0, 0.0, 100.0]\ny_mm = [0.0, 0.0, 0.0]\n'
+     'transform = "affine"\n', "fiducials.y_mm"),
     (GOOD + '[distortion]\nmodel = "barrel"\n', "distortion.model"),
     (GOOD + '[distortion]\nmodel = "brown_conrady"\ncentre_mm = [0.0, 0.0]\nscale_mm = 400.0\ncoefficients = [1.0]\n',
      "distortion.coefficients"),
@@ -85,3 +85,9 @@ def test_malformed_toml_names_the_line(tmp_path):
     path = write(tmp_path, GOOD + "sigma_mm = = 3\n")
     with pytest.raises(ValueError, match=r"bad\.toml: not valid TOML: .*line 5"):
         StereoSetup.from_toml(path)
+
+
+def test_marks_on_one_line_serve_a_similarity_fit(tmp_path):
+    path = write(tmp_path, GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-100.0, 0.0, 100.0]\n'
+                                  'y_mm = [0.0, 0.0, 0.0]\n')
+    assert StereoSetup.from_toml(path).fiducials.transform == "similarity"

@@ -170,16 +170,24 @@ def nested(function: str, depth: int) -> str:
      "socket names no component"),
     (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, nested(LINEAR, 101), 1)),
      "functions nested too deep"),                                # recursed without end before
+    (lambda tmp: write(tmp, '<?xml version="1.0"\n encoding="UTF-8"?>\n<OpenSimDocument Version="40000">\n'
+                            '<Model name="m">\n</Mdl></OpenSimDocument>\n'),
+     "line 5, column 2"),                                         # the declaration's own line breaks count
     (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, POLYNOMIAL.replace(" 1 0", " 1 x"), 1)),
      "not numbers"),
     (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, LINEAR.replace(" 1 0", " 1 1e300"), 1)),
-     "coordinate value beyond the physical bound"),
+     "/LinearFunction': coordinate value beyond the physical bound"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace(LINEAR, POLYNOMIAL.replace(" 1 0", " 1e306 0 0"), 1)
+                       .replace("<default_value>0.0</default_value>", "<default_value>900.0</default_value>")),
+     "/PolynomialFunction': coordinate value beyond the physical bound"),     # an overflow: no warning line
     (lambda tmp: write(tmp, osim_model.model_xml().replace("<default_value>0.0</default_value>",
                                                            "<default_value>1e300</default_value>", 1)),
-     "coordinate value beyond the physical bound"),
+     "/default_value': coordinate value beyond the physical bound"),
     (lambda tmp: write(tmp, osim_model.model_xml().replace("<orientation>0.0 0.0 0.0</orientation>",
                                                            "<orientation>0.0 1e300 0.0</orientation>", 1)),
-     "coordinate value beyond the physical bound"),
+     "/orientation': coordinate value beyond the physical bound"),
+    (lambda tmp: write(tmp, osim_model.model_xml().replace('Version="40000"', 'Version="\u00b2"')),
+     "key 'OpenSimDocument.Version'"),
     (lambda tmp: write(tmp, osim_model.model_xml().replace('Version="40000"', 'Version="' + "9" * 5000 + '"')),
      "not a known OpenSim model format"),
 ])
