@@ -315,6 +315,12 @@ def _fiducials(data: dict, keys: TomlKeys) -> FiducialSet | None:
     threshold = keys.number(table, "fiducials", "ransac_threshold_mm", default=0.5, minimum=0, strict=True,
                             maximum=MAX_BASE_SHIFT_MM)
     nominal = np.column_stack([x, y])
+    apart = np.linalg.norm(nominal[:, None] - nominal[None], axis=-1) + np.eye(len(ids))
+    if (apart <= 1e-6).any():
+        # two marks at one place are one mark: a registration then fits whichever of them it likes
+        first = int(np.argwhere(apart <= 1e-6)[0][0])
+        raise keys.error("fiducials.x_mm", "marks at distinct positions (x_mm, y_mm)",
+                         f"{ids[first]} at the position of another mark")
     if transform == "affine" and _collinear(nominal):
         # an affine fit is fixed in one direction only (a similarity, by two marks, is not)
         raise keys.error("fiducials.y_mm", "marks around the film for an affine transform, not all on one line "

@@ -63,6 +63,9 @@ GOOD = '[stereo]\nbase_shift_mm = 60.0\nfilm_focus_mm = 1000.0\nview = "AP"\n'
     (GOOD + "[readings]\nsigma_mm = 0\n", "readings.sigma_mm"),
     (GOOD + '[checks]\ny_parallax_action = "ignore"\n', "checks.y_parallax_action"),
     (GOOD + '[fiducials]\nids = ["A", "B"]\nx_mm = [0.0]\ny_mm = [0.0, 1.0]\n', "fiducials.x_mm"),
+    # two marks at one place (y_mm all 0 on a stand with two columns of marks): every landmark came out at one point
+    (GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-160.0, 160.0, 160.0]\ny_mm = [0.0, 0.0, 0.0]\n',
+     "fiducials.x_mm"),
     # marks all on one line: an affine fit is fixed in one direction only (a similarity, by two marks, is not)
     (GOOD + '[fiducials]\nids = ["A", "B", "C"]\nx_mm = [-100.0, 0.0, 100.0]\ny_mm = [0.0, 0.0, 0.0]\n'
      'transform = "affine"\n', "fiducials.y_mm"),
