@@ -177,13 +177,19 @@ def inside(folder: Path, name: str, source: str | Path | None, key: str) -> Path
 
 
 # --------------------------------------------------------------------------- output folders
-def folder_kind(folder: Path) -> str | None:
-    """The kind of output a folder's marker names, or None (no marker, or not one of ours)."""
+def read_marker(folder: Path) -> dict:
+    """A folder's marker ({} without one, or not one of ours)."""
     try:
         marker = json.loads((folder / MARKER).read_text(encoding="utf-8"))
     except (OSError, ValueError):
-        return None
-    return marker.get("kind") if isinstance(marker, dict) and isinstance(marker.get("kind"), str) else None
+        return {}
+    return marker if isinstance(marker, dict) else {}
+
+
+def folder_kind(folder: Path) -> str | None:
+    """The kind of output a folder's marker names, or None (no marker, or not one of ours)."""
+    kind = read_marker(folder).get("kind")
+    return kind if isinstance(kind, str) else None
 
 
 def write_marker(folder: Path, kind: str, files: list[str] | None = None) -> None:
@@ -214,10 +220,7 @@ def foreign_files(folder: Path) -> list[str]:
     nor a single output file written into it since, unchanged (``--record`` inside ``--out``: the
     :data:`WRITTEN` table beside it). None for a marker without a list (an output written before the
     list, or a study written in place)."""
-    try:
-        listed = json.loads((folder / MARKER).read_text(encoding="utf-8")).get("files")
-    except (OSError, ValueError, AttributeError):
-        return []
+    listed = read_marker(folder).get("files")
     if not isinstance(listed, list):
         return []
     unlisted = sorted(set(folder_files(folder)) - set(listed))

@@ -235,19 +235,26 @@ def _most_involved(vector: np.ndarray) -> str:
     return COVARIANCE_COLUMNS[_DIAGONAL[int(np.argmax(np.abs(vector)))]]
 
 
-def upright_errors(nodes_dir: str | Path, positions: np.ndarray, covariance: np.ndarray,
-                   body_names=None) -> tuple[dict, str]:
-    """The upright's error as the keywords of :func:`solve.reconcile.reconcile`, and how it was counted,
-    from the upright's (step 0) row of the nodes' registration.csv (:func:`registered_upright`); without
-    it (node sets of an earlier version) the pose covariances stay as they are, each body counting its
-    own copy of the registration's error (conservative). InputError naming the row when the
-    registration's share is larger than a body's pose covariance (each body's carries it)."""
-    from geometry.rotations import quaternion_to_matrix
+def nodes_registration(nodes_dir: str | Path) -> pd.DataFrame | None:
+    """The nodes' registration.csv, read and checked, or None without it (node sets of an earlier version)."""
     from spinal.nodes_io import REGISTRATION_FILE, read_registration
-    from spinal.tables import row_error
 
     path = Path(nodes_dir) / REGISTRATION_FILE
-    table = read_registration(path) if path.exists() else None      # not a file: the reader says so
+    return read_registration(path) if path.exists() else None      # not a file: the reader says so
+
+
+def upright_errors(table: pd.DataFrame | None, positions: np.ndarray, covariance: np.ndarray,
+                   body_names=None) -> tuple[dict, str]:
+    """The upright's error as the keywords of :func:`solve.reconcile.reconcile`, and how it was counted,
+    from the upright's (step 0) row of the nodes' registration.csv (``table``, :func:`nodes_registration`;
+    :func:`registered_upright`); without it (node sets of an earlier version) the pose covariances stay
+    as they are, each body counting its own copy of the registration's error (conservative).
+    InputError naming the row when the registration's share is larger than a body's pose covariance
+    (each body's carries it)."""
+    from geometry.rotations import quaternion_to_matrix
+    from spinal.nodes_io import REGISTRATION_FILE
+    from spinal.tables import row_error
+
     rows = [] if table is None else np.flatnonzero((table["step"] == 0).to_numpy())
     if not len(rows):
         return ({"upright_covariance": covariance},
@@ -334,15 +341,12 @@ def final_readings(path, subject, label: str):
                              found=int(read[ground].sum())) from None
 
 
-def check_final_label(nodes_dir, final: str) -> None:
+def check_final_label(table: pd.DataFrame | None, final: str) -> None:
     """InputError when ``--final`` is not the nodes' final posture: the posture of the last step that
-    their registration.csv names (with only the upright's there, any label but the upright's passes);
-    silent without the file."""
-    from spinal.nodes_io import REGISTRATION_FILE, read_registration
+    their registration.csv (``table``, :func:`nodes_registration`) names (with only the upright's there,
+    any label but the upright's passes); silent without the file."""
     from spinal.tables import row_error
 
-    path = Path(nodes_dir) / REGISTRATION_FILE
-    table = read_registration(path) if path.exists() else None
     if table is None or not len(table):
         return
     steps = table["step"].astype(int).to_numpy()
@@ -373,8 +377,9 @@ def reconcile_stage(nodes_dir, landmarks_path, subject_dir, final: str, out, *, 
     check_inputs_outside(out, {"NODES_DIR": nodes_dir, "LANDMARKS.csv": landmarks_path, "--subject": subject_dir,
                                "--config": config})
     positions, rotations, upright_covariance = nodes_poses(nodes_dir, subject.bodies)
-    check_final_label(nodes_dir, final)
-    errors, counted = upright_errors(nodes_dir, positions[0], upright_covariance, list(subject.bodies["body"]))
+    registration = nodes_registration(nodes_dir)
+    check_final_label(registration, final)
+    errors, counted = upright_errors(registration, positions[0], upright_covariance, list(subject.bodies["body"]))
     readings = final_readings(landmarks_path, subject, final)
     model = CompleteModel.from_subject(subject, settings)
     slack = model.run(positions, rotations, flexion_fraction=1.0, tables=False)

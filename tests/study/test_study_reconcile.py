@@ -261,7 +261,10 @@ def test_sampled_ses_are_columns_and_the_report_sets_both_kinds_against_the_spre
         assert summary[f"reconciled_se_{kind}ratio_multifidus"][0] == pytest.approx(model_se / forces.std(), rel=1e-9)
     report = (out / "report.md").read_text()
     assert "Group-force SEs against the spread" in report and "sampled model SE (N), / SD" in report
-    assert f"| 0.1 | 3 | multifidus | 1.00 of the trials | {forces.std():.3g} [" in report
+    row = next(line for line in report.splitlines() if line.startswith("| 0.1 | 3 | multifidus |"))
+    cells = [c.strip() for c in row.strip("|").split("|")]
+    assert cells[3] == "1.00 of the trials"
+    assert float(cells[4].split()[0]) == pytest.approx(forces.std(), rel=5e-3)       # printed to 3 digits
 
 
 def test_each_trial_draws_its_ses_from_its_own_seed(monkeypatch):
